@@ -1,0 +1,112 @@
+"""The optimistic fitness bound: "innocent until proven guilty" (Bongard 2011, eq. 3, Alg. 1).
+
+Objectives are maximised. Each objective k has a known per-step maximum ``Hmax_k``. For a
+candidate evaluated on a training set of ``e`` environments of ``t`` steps each:
+
+    final   f_k = (1/e) * sum_i v_ik,          v_ik = (1/t) * sum_{j<t} H(i, j, k)
+    bound   u_k = (1/e) * sum_i (1/t) * (S_ik + (t - s_i) * Hmax_k)
+
+with ``S_ik`` the partial sum over the ``s_i`` steps simulated so far in environment ``i``.
+Every unknown step is taken at its maximum, so ``f <= u`` at every moment, ``u`` starts at
+``Hmax`` and only falls. Sums over environments use :func:`math.fsum` (exactly rounded, so the
+result does not depend on the order environments were evaluated in), and at completion the
+bound performs the very same float operations as the final fitness: ``u(end) == f`` bit for bit.
+
+These are small pure functions; the evaluator's hot loop uses an equivalent incremental form
+(see :class:`worker.evaluator.Evaluator`) and falls back on these for anything it records.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Objective:
+    """One maximised objective with its per-step maximum and its shaping threshold."""
+
+    name: str
+    hmax: float = 1.0
+    threshold: float | None = None
+
+
+def env_value(step_sum: float, steps_per_env: int) -> float:
+    """Per-environment objective value v = S / t of a fully simulated environment."""
+    return step_sum / steps_per_env
+
+
+def env_bound(step_sum: float, steps_done: int, steps_per_env: int, hmax: float) -> float:
+    """Optimistic per-environment value: the unsimulated steps count at ``hmax``.
+
+    At ``steps_done == steps_per_env`` this is ``(S + 0.0) / t`` which equals ``env_value``
+    exactly, because adding ``0.0`` is exact.
+    """
+    return (step_sum + (steps_per_env - steps_done) * hmax) / steps_per_env
+
+
+def fitness(per_env_values: Sequence[Sequence[float]]) -> np.ndarray:
+    """Final fitness: mean over environments of the per-environment values, per objective."""
+    if len(per_env_values) == 0:
+        raise ValueError("fitness of an empty training set is undefined")
+    columns = zip(*per_env_values, strict=True)
+    e = len(per_env_values)
+    return np.array([math.fsum(col) / e for col in columns], dtype=np.float64)
+
+
+def bound(
+    step_sums: Sequence[Sequence[float]],
+    steps_done: Sequence[int],
+    steps_per_env: int,
+    hmax: Sequence[float],
+) -> np.ndarray:
+    """Optimistic bound u over a training set.
+
+    ``step_sums[i][k]`` is S_ik, ``steps_done[i]`` is s_i (0 for environments not started, whose
+    sums must be 0). Equals :func:`fitness` of the per-environment values once every
+    ``steps_done[i] == steps_per_env``.
+    """
+    rows = [
+        [env_bound(s, done, steps_per_env, h) for s, h in zip(sums, hmax, strict=True)]
+        for sums, done in zip(step_sums, steps_done, strict=True)
+    ]
+    return fitness(rows)
+
+
+def bound_from_known(
+    known: Mapping[int, Sequence[float]],
+    partial: Mapping[int, tuple[Sequence[float], int]],
+    training_set: Sequence[int],
+    steps_per_env: int,
+    hmax: Sequence[float],
+) -> np.ndarray:
+    """The bound over ``training_set`` given fully known per-environment values and partial sums.
+
+    ``known[i]`` are v_i of finished environments; ``partial[i] = (S_i, s_i)`` of started
+    ones; every other environment counts at ``hmax``.
+    """
+    rows: list[list[float]] = []
+    for env in training_set:
+        if env in known:
+            rows.append([float(v) for v in known[env]])
+        elif env in partial:
+            sums, done = partial[env]
+            rows.append(
+                [env_bound(s, done, steps_per_env, h) for s, h in zip(sums, hmax, strict=True)]
+            )
+        else:
+            rows.append([float(h) for h in hmax])
+    return fitness(rows)
+
+
+def rounding_guard(value: float) -> float:
+    """Slack added to a bound before a dominance test.
+
+    The hot loop accumulates the bound incrementally; its floats may differ from the canonical
+    ones in the last bits. A guard far above that rounding (~1e-16 relative per operation) but
+    far below any meaningful fitness difference keeps every stop provably safe.
+    """
+    return 1e-9 * (1.0 + abs(value))

@@ -1,0 +1,165 @@
+"""Run configuration: typed fields, presets, TOML/JSON files and ``--set key=value``.
+
+Resolution order (later wins): field defaults (the paper's values) < preset < config file <
+``--set`` < explicit flags. Every key is validated; an unknown key or a value out of range is
+:class:`~common.errors.BadInput` naming the key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from common.errors import BadInput
+
+
+@dataclass(frozen=True)
+class Field:
+    """One configuration key: its type, default, and admissible range."""
+
+    kind: type | str  # int, float, str, bool, or "floats" (comma list), "bits"
+    default: Any
+    lo: float | None = None
+    hi: float | None = None
+    help: str = ""
+    check: Callable[[Any], str | None] | None = None  # extra validation: returns a reason
+
+    def parse(self, key: str, raw: Any) -> Any:
+        """Turn a raw value (CLI string or TOML/JSON value) into a validated typed value."""
+        value = self._coerce(key, raw)
+        self._validate(key, value)
+        return value
+
+    def _coerce(self, key: str, raw: Any) -> Any:
+        try:
+            if self.kind is bool:
+                if isinstance(raw, bool):
+                    return raw
+                text = str(raw).strip().lower()
+                if text in ("1", "true", "yes", "on"):
+                    return True
+                if text in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(raw)
+            if self.kind is int:
+                if isinstance(raw, bool):
+                    raise ValueError(raw)
+                if isinstance(raw, float):
+                    if not raw.is_integer():
+                        raise ValueError(raw)
+                    return int(raw)
+                return int(str(raw).strip())
+            if self.kind is float:
+                if isinstance(raw, bool):
+                    raise ValueError(raw)
+                value = float(raw)
+                if not math.isfinite(value):
+                    raise ValueError(raw)
+                return value
+            if self.kind == "floats":
+                items = raw if isinstance(raw, list | tuple) else str(raw).split(",")
+                values = [float(x) for x in items]
+                if not values or not all(math.isfinite(v) for v in values):
+                    raise ValueError(raw)
+                return values
+            if self.kind == "bits":
+                text = str(raw).strip()
+                if not text or any(c not in "01" for c in text):
+                    raise ValueError(raw)
+                return text
+            return str(raw)
+        except (TypeError, ValueError):
+            expected = self.kind if isinstance(self.kind, str) else self.kind.__name__
+            raise BadInput(f"config key '{key}': {raw!r} is not a valid {expected}") from None
+
+    def _validate(self, key: str, value: Any) -> None:
+        values = value if isinstance(value, list) else [value]
+        for v in values:
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                if self.lo is not None and v < self.lo:
+                    raise BadInput(f"config key '{key}': {v} is below the minimum {self.lo}")
+                if self.hi is not None and v > self.hi:
+                    raise BadInput(f"config key '{key}': {v} is above the maximum {self.hi}")
+        if self.check is not None:
+            reason = self.check(value)
+            if reason:
+                raise BadInput(f"config key '{key}': {reason}")
+
+
+# Keys every task understands (SPEC section 7). Budgets of 0 mean "no limit".
+COMMON_FIELDS: dict[str, Field] = {
+    "seed": Field(int, 0, 0, 2**63 - 1, "run seed"),
+    "population": Field(int, 200, 2, 1_000_000, "population size"),
+    "steps_per_env": Field(int, 1000, 1, 10_000_000, "control steps per environment"),
+    "mutation_rate": Field(float, 0.05, 0.0, 1.0, "per-gene mutation probability"),
+    "budget.evaluations": Field(int, 0, 0, None, "stop after this many evaluations (0: none)"),
+    "budget.steps": Field(int, 0, 0, None, "stop after this many simulated steps (0: none)"),
+    "budget.wall_s": Field(float, 0.0, 0.0, None, "stop after this many wall seconds (0: none)"),
+    "budget.cpu_s": Field(float, 108_000.0, 0.0, None, "master CPU seconds (paper: 30 h)"),
+    "checkpoint_s": Field(float, 60.0, 0.1, None, "checkpoint interval in seconds"),
+}
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"budget": {"steps": 5}}`` -> ``{"budget.steps": 5}``."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def read_config_file(path: Path) -> dict[str, Any]:
+    """A TOML or JSON file as a flat key -> raw value mapping."""
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise BadInput(f"cannot read config file {path}: {exc.strerror or exc}") from None
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            data = tomllib.loads(text.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BadInput(f"malformed config file {path}: {first}") from None
+    if not isinstance(data, Mapping):
+        raise BadInput(f"malformed config file {path}: top level must be a table")
+    return flatten(data)
+
+
+def parse_assignments(assignments: list[str]) -> dict[str, str]:
+    """``["a=1", "b.c=x"]`` -> ``{"a": "1", "b.c": "x"}``."""
+    out: dict[str, str] = {}
+    for item in assignments:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise BadInput(f"--set expects key=value, got {item!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def resolve(
+    fields: Mapping[str, Field],
+    presets: Mapping[str, Mapping[str, Any]],
+    preset: str,
+    layers: list[Mapping[str, Any]],
+) -> dict[str, Any]:
+    """Defaults < preset < each layer in order; validate every key."""
+    if preset not in presets:
+        raise BadInput(f"unknown preset '{preset}' (choose from {', '.join(presets)})")
+    config = {key: field.default for key, field in fields.items()}
+    for layer in [presets[preset], *layers]:
+        for key, raw in layer.items():
+            if key not in fields:
+                raise BadInput(f"unknown config key '{key}'")
+            config[key] = fields[key].parse(key, raw)
+    return config

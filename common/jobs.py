@@ -1,0 +1,103 @@
+"""What a master sends a worker and what comes back (the wire messages' payloads).
+
+A job is self-contained: the worker needs no state beyond the task, so any worker can take any
+job, and a requeued job evaluates identically elsewhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+STOP_WITHIN = "within"  # stopped during an environment (after a step)
+STOP_BETWEEN = "between"  # stopped at an environment boundary
+
+
+@dataclass(frozen=True)
+class Stopping:
+    """Which early-stopping checks act (the paper's WS x BS variants)."""
+
+    within: bool
+    between: bool
+
+    @classmethod
+    def parse(cls, name: str) -> Stopping:
+        table = {
+            "both": cls(True, True),
+            "within": cls(True, False),
+            "between": cls(False, True),
+            "none": cls(False, False),
+        }
+        if name not in table:
+            raise ValueError(f"unknown stopping mode {name!r}")
+        return table[name]
+
+    @property
+    def name(self) -> str:
+        return {
+            (True, True): "both",
+            (True, False): "within",
+            (False, True): "between",
+            (False, False): "none",
+        }[(self.within, self.between)]
+
+    @property
+    def variant(self) -> str:
+        return f"ws{int(self.within)}bs{int(self.between)}"
+
+
+@dataclass
+class Job:
+    job_id: int
+    genome_id: int
+    genome: Any
+    epoch: int
+    base: int
+    #: environments to simulate, in evaluation order (most recently added first)
+    envs: tuple[int, ...]
+    #: the whole training set the fitness is averaged over (envs plus known ones)
+    training_set: tuple[int, ...]
+    #: per-environment values already known for this genome (front re-evaluation)
+    known: dict[int, list[float]] = field(default_factory=dict)
+    #: bar set: F x K fitness rows that stop the candidate when one dominates its bound
+    bar: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    stoppable: bool = True
+    attempt: int = 0
+    kind: str = "child"  # "init", "child", "reeval"
+
+
+@dataclass(frozen=True)
+class StopRecord:
+    env: int
+    step: int  # steps simulated in ``env`` when stopped
+    reason: str  # STOP_WITHIN or STOP_BETWEEN
+    bound: list[float]
+
+
+@dataclass
+class Result:
+    job_id: int
+    attempt: int
+    genome_id: int
+    epoch: int
+    base: int
+    envs: tuple[int, ...]
+    #: per-environment values v_i of every environment simulated to the end
+    values: dict[int, list[float]]
+    #: steps simulated per environment (every env in ``envs`` that was started)
+    steps: dict[int, int]
+    stopped: StopRecord | None
+    #: (position in ``envs``, steps into that env) where the bound first became dominated;
+    #: recorded whatever the stopping mode, it gives the exact cost of all four variants
+    first_dominated: tuple[int, int] | None
+    steps_per_env: int
+    extras: dict[int, Any] = field(default_factory=dict)
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    worker: str = "local"
+
+    @property
+    def steps_simulated(self) -> int:
+        return sum(self.steps.values())

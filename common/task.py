@@ -1,0 +1,120 @@
+"""The public task interface: what a researcher implements to get early stopping for free.
+
+A task declares its genome space, environments, objectives (with per-step maxima and shaping
+thresholds), steps per environment, and a per-step *episode*: a generator that simulates one
+genome in one environment and yields, after each control step, the K per-step objective
+contributions H(i, j, k), each at most the objective's ``hmax``. It may ``return`` extra data
+(e.g. traces an objective needs) when it runs to completion. Like gymnasium's ``Env.step``, the
+episode must be deterministic given (genome, environment, rng).
+
+Tasks are found by name through the entry-point group ``evo.tasks`` (the built-ins register
+there too) or given directly as ``module:Class``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Generator, Mapping, Sequence
+from importlib.metadata import entry_points
+from typing import Any, ClassVar
+
+import numpy as np
+
+from common.bound import Objective
+from common.config import COMMON_FIELDS, Field
+from common.errors import BadInput
+
+ENTRY_POINT_GROUP = "evo.tasks"
+
+Episode = Generator[Sequence[float], None, Any]
+
+
+class Task(ABC):
+    """Base class of every task. Subclasses set the class attributes and implement ``episode``.
+
+    ``algorithm`` picks the search: ``"pareto"`` (steady-state Pareto GA with shaping, SPEC 3)
+    or ``"crowding"`` (deterministic crowding, SPEC 4.3; the task must then also implement the
+    variation operators documented in :mod:`master.crowding`).
+    """
+
+    name: ClassVar[str]
+    algorithm: ClassVar[str] = "pareto"
+    #: Task-specific config keys, on top of :data:`common.config.COMMON_FIELDS`.
+    fields: ClassVar[dict[str, Field]] = {}
+    #: Preset name -> key overrides. Must contain "paper", "small" and "tiny".
+    presets: ClassVar[dict[str, dict[str, Any]]] = {"paper": {}, "small": {}, "tiny": {}}
+
+    def __init__(self, config: Mapping[str, Any]) -> None:
+        self.config = dict(config)
+
+    @classmethod
+    def config_fields(cls) -> dict[str, Field]:
+        return {**COMMON_FIELDS, **cls.fields}
+
+    # --- declarations ----------------------------------------------------------------------
+    @property
+    @abstractmethod
+    def objectives(self) -> tuple[Objective, ...]: ...
+
+    @property
+    @abstractmethod
+    def environments(self) -> tuple[int, ...]: ...
+
+    @property
+    def steps_per_env(self) -> int:
+        return int(self.config["steps_per_env"])
+
+    @property
+    def hmax(self) -> np.ndarray:
+        return np.array([o.hmax for o in self.objectives], dtype=np.float64)
+
+    def thresholds(self) -> np.ndarray:
+        """Per-objective success thresholds on per-environment values."""
+        return np.array(
+            [o.threshold if o.threshold is not None else np.inf for o in self.objectives]
+        )
+
+    @abstractmethod
+    def random_genome(self, rng: np.random.Generator) -> Any: ...
+
+    @abstractmethod
+    def mutate(self, genome: Any, rng: np.random.Generator) -> Any: ...
+
+    # --- simulation ------------------------------------------------------------------------
+    @abstractmethod
+    def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
+        """Simulate ``genome`` in ``env_id`` for ``steps_per_env`` steps, yielding H per step."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook, most tasks hold nothing
+        """Release simulator resources."""
+
+    # --- genomes on disk and on the wire ---------------------------------------------------
+    def encode_genome(self, genome: Any) -> Any:
+        """A msgpack/JSON-safe form of a genome (flat float vectors by default)."""
+        return [float(x) for x in np.asarray(genome, dtype=np.float64)]
+
+    def decode_genome(self, data: Any) -> Any:
+        return np.asarray(data, dtype=np.float64)
+
+
+def builtin_tasks() -> dict[str, str]:
+    """Registered task names -> "module:Class" targets, from the ``evo.tasks`` entry points."""
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def load_task_class(name: str) -> type[Task]:
+    """Resolve a task by registered name or as ``module:Class``."""
+    target = name if ":" in name else builtin_tasks().get(name)
+    if target is None:
+        known = ", ".join(sorted(builtin_tasks())) or "none registered"
+        raise BadInput(f"unknown task '{name}' (known: {known}; or give module:Class)")
+    module_name, _, attr = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+        cls = getattr(module, attr)
+    except (ImportError, AttributeError) as exc:
+        raise BadInput(f"cannot load task '{name}' from {target}: {exc}") from None
+    if not (isinstance(cls, type) and issubclass(cls, Task)):
+        raise BadInput(f"task '{name}': {target} is not a common.task.Task subclass")
+    return cls

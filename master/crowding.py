@@ -1,0 +1,294 @@
+"""Deterministic crowding with a growing training set and early stopping (Bongard 2011, V-A).
+
+Mahfoud's deterministic crowding: each generation the population is paired at random, each
+pair is copied, both copies are mutated and crossed, and each child competes against the parent
+it resembles more. With early stopping a child is evaluated point by point, newest point first,
+and stopped once its accumulated error exceeds *both* parents' errors: it could then replace
+neither, whichever it aligned with. After every generation one new point joins the training
+set and every member is evaluated on it.
+
+**Alignment rule (SPEC 4.3, needed for exactness).** Each child is aligned with its nearer
+parent; if both children align with the same parent only the lower-error child competes; a
+child replaces its aligned parent iff its error is strictly lower. A stopped child cannot be
+aligned (its outputs are incomplete), but it never matters: its error exceeds both parents', so
+it loses any contest, and the other child, if it can win at all, has the lower error of the
+two and competes against its own nearer parent in either run. Hence the population history is
+identical with and without stopping.
+
+The algorithm is an ask/tell state machine like :class:`master.pareto_ga.ParetoShapingGA`; the
+children of a generation are independent jobs (each child's bar is its own parents), so they
+may be evaluated in any order or in parallel without changing the outcome.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from common.bound import fitness
+from common.jobs import Job, Result
+from common.ordering import recency_order
+from common.tasks.symreg import SymbolicRegressionTask
+from master.bookkeeping import Counters, budget_exhausted
+
+
+@dataclass
+class Individual:
+    genome_id: int
+    genome: Any
+    parent_ids: tuple[int, ...] = ()
+    values: dict[int, list[float]] = field(default_factory=dict)
+    outputs: dict[int, np.ndarray] = field(default_factory=dict)
+    fitness: float = math.nan  # mean per-point value = -error / points
+    stopped: bool = False
+
+    def error(self) -> float:
+        """Sum over points of the MSE (the paper's e_i)."""
+        return -math.fsum(v[0] for v in self.values.values())
+
+
+class DeterministicCrowding:
+    def __init__(
+        self,
+        task: SymbolicRegressionTask,
+        rng: np.random.Generator,
+        population: int,
+        budget: dict[str, float],
+    ) -> None:
+        if population % 2:
+            raise ValueError("deterministic crowding needs an even population")
+        self.task = task
+        self.rng = rng
+        self.budget = budget
+        self.mutation_rate = float(task.config["mutation_rate"])
+        self.crossover_rate = float(task.config["crossover_rate"])
+        self.generations = task.generations
+        self.training_set: list[int] = list(range(task.initial_points))
+        self._next_point = task.initial_points
+        self.generation = 0
+        self.counters = Counters()
+        self.replacements = 0
+        self._next_genome_id = 0
+        self._next_job_id = 0
+        self.population = [self._individual(task.random_genome(rng)) for _ in range(population)]
+        self.jobs: dict[int, Job] = {}
+        self._target_of_job: dict[int, tuple[str, int]] = {}
+        self._queue: deque[tuple[str, int, Job]] = deque()
+        self._children: list[Individual] = []
+        self._pairs: list[tuple[int, int]] = []
+        self._outstanding = 0
+        self.done = False
+        self.success = False
+        self.stop_reason = ""
+        self.conquered: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self._history = hashlib.sha256()
+        self._wall0 = time.perf_counter()
+        self._cpu0 = time.process_time()
+        self.phase = "evaluate"
+        for slot, ind in enumerate(self.population):
+            self._enqueue("member", slot, ind, tuple(recency_order(self.training_set)), None)
+
+    # ----------------------------------------------------------------- plumbing
+    def _individual(self, genome: Any, parents: tuple[int, ...] = ()) -> Individual:
+        ind = Individual(self._next_genome_id, genome, parents)
+        self._next_genome_id += 1
+        return ind
+
+    def _enqueue(
+        self, role: str, index: int, ind: Individual, envs: tuple[int, ...], bar: float | None
+    ) -> None:
+        job = Job(
+            job_id=self._next_job_id,
+            genome_id=ind.genome_id,
+            genome=ind.genome,
+            epoch=self.generation,
+            base=0,
+            envs=envs,
+            training_set=tuple(self.training_set),
+            known={env: ind.values[env] for env in self.training_set if env not in envs},
+            bar=np.array([[bar]]) if bar is not None else np.zeros((0, 1)),
+            stoppable=bar is not None,
+            kind=role,
+        )
+        self._next_job_id += 1
+        self._queue.append((role, index, job))
+        self._outstanding += 1
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self._wall0
+
+    def cpu_s(self) -> float:
+        return time.process_time() - self._cpu0
+
+    @property
+    def front_history_sha256(self) -> str:
+        return self._history.hexdigest()
+
+    def drain_events(self) -> list[dict[str, Any]]:
+        out, self.events = self.events, []
+        return out
+
+    # ---------------------------------------------------------------------- ask
+    def ask(self) -> Job | None:
+        if self.done or not self._queue:
+            return None
+        role, index, job = self._queue.popleft()
+        self.jobs[job.job_id] = job
+        self._target_of_job[job.job_id] = (role, index)
+        return job
+
+    def requeue(self, job_id: int) -> bool:
+        job = self.jobs.pop(job_id, None)
+        if job is None:
+            return False
+        role, index = self._target_of_job.pop(job_id)
+        self.counters.requeued_jobs += 1
+        job.attempt += 1
+        self._queue.appendleft((role, index, job))
+        return True
+
+    # --------------------------------------------------------------------- tell
+    def tell(self, result: Result) -> None:
+        job = self.jobs.get(result.job_id)
+        if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
+            self.counters.duplicate_results += 1
+            self.events.append(
+                {"type": "dropped_result", "job_id": result.job_id, "reason": "duplicate"}
+            )
+            return
+        del self.jobs[result.job_id]
+        role, index = self._target_of_job.pop(result.job_id)
+        ind = self.population[index] if role == "member" else self._children[index]
+        c = self.counters
+        c.evaluations += 1
+        c.account(len(job.envs), result)
+        ind.values.update(result.values)
+        ind.outputs.update(result.extras)
+        if result.stopped is not None:
+            c.stopped_evaluations += 1
+            ind.stopped = True
+            ind.fitness = float(result.stopped.bound[0])
+        else:
+            ind.fitness = float(fitness([ind.values[env] for env in self.training_set])[0])
+        self.events.append(
+            {
+                "type": "evaluation",
+                "kind": role,
+                "genome_id": ind.genome_id,
+                "parent_ids": list(ind.parent_ids),
+                "generation": self.generation,
+                "training_set_size": len(self.training_set),
+                "envs": len(job.envs),
+                "steps": result.steps_simulated,
+                "stopped_env": result.stopped.env if result.stopped else None,
+                "stopped_reason": result.stopped.reason if result.stopped else None,
+                "fitness": ind.fitness,
+                "first_dominated": list(result.first_dominated) if result.first_dominated else None,
+                "worker": result.worker,
+                "wall_s": result.wall_s,
+                "cpu_s": result.cpu_s,
+            }
+        )
+        self._outstanding -= 1
+        if self._outstanding == 0:
+            self._advance()
+        self._check_budget()
+
+    # --------------------------------------------------------------- generations
+    def _advance(self) -> None:
+        """Every job of the current phase is back: move the run on."""
+        if self.phase == "children":
+            self._replace()
+            self._record_generation()
+            if self.generation >= self.generations:
+                self.done, self.success, self.stop_reason = True, True, "generations"
+                return
+            self._add_point()
+        else:
+            self._start_generation()
+
+    def _start_generation(self) -> None:
+        self.generation += 1
+        self.phase = "children"
+        order = self.rng.permutation(len(self.population))
+        self._pairs = [(int(order[i]), int(order[i + 1])) for i in range(0, len(order), 2)]
+        self._children = []
+        envs = tuple(recency_order(self.training_set))
+        for a, b in self._pairs:
+            pa, pb = self.population[a], self.population[b]
+            ga, gb = pa.genome, pb.genome
+            if self.rng.random() < self.mutation_rate:
+                ga = self.task.mutate(ga, self.rng)
+            if self.rng.random() < self.mutation_rate:
+                gb = self.task.mutate(gb, self.rng)
+            if self.rng.random() < self.crossover_rate:
+                ga, gb = self.task.crossover(ga, gb, self.rng)
+            weaker = min(pa.fitness, pb.fitness)
+            for genome in (ga, gb):
+                child = self._individual(genome, (pa.genome_id, pb.genome_id))
+                self._children.append(child)
+                self._enqueue("child", len(self._children) - 1, child, envs, weaker)
+
+    def _replace(self) -> None:
+        for n, (a, b) in enumerate(self._pairs):
+            parents = (self.population[a], self.population[b])
+            slots = (a, b)
+            contenders: dict[int, Individual] = {}
+            for child in (self._children[2 * n], self._children[2 * n + 1]):
+                if child.stopped:
+                    continue  # its error exceeds both parents': it can win no contest
+                da = self.task.distance(child.outputs, parents[0].outputs)
+                db = self.task.distance(child.outputs, parents[1].outputs)
+                aligned = 0 if da <= db else 1
+                rival = contenders.get(aligned)
+                if rival is None or child.fitness > rival.fitness:
+                    contenders[aligned] = child
+            for aligned, child in sorted(contenders.items()):
+                if child.fitness > parents[aligned].fitness:
+                    self.population[slots[aligned]] = child
+                    self.replacements += 1
+
+    def _record_generation(self) -> None:
+        parts = [f"gen={self.generation}"]
+        parts += [f"{ind.genome_id}:{float(ind.fitness).hex()}" for ind in self.population]
+        self._history.update(("|".join(parts) + "\n").encode())
+        errors = [ind.error() for ind in self.population]
+        entry = {
+            "k": len(self.training_set),
+            "generation": self.generation,
+            "steps": self.counters.steps_simulated,
+            "cpu_s": self.cpu_s(),
+            "wall_s": self.wall_s(),
+            "evaluations": self.counters.evaluations,
+            "best_error": min(errors),
+            "mean_error": float(np.mean(errors)),
+            "steps_by_variant": dict(self.counters.steps_by_variant),
+        }
+        self.conquered.append(entry)
+        self.events.append({"type": "generation", **entry})
+
+    def _add_point(self) -> None:
+        point = self._next_point
+        self._next_point += 1
+        self.training_set.append(point)
+        self.phase = "new_point"
+        for slot, ind in enumerate(self.population):
+            self._enqueue("member", slot, ind, (point,), None)
+
+    def best(self) -> Individual:
+        return max(self.population, key=lambda ind: ind.fitness)
+
+    def _check_budget(self) -> None:
+        if self.done:
+            return
+        reason = budget_exhausted(self.budget, self.counters, self.wall_s(), self.cpu_s())
+        if reason:
+            self.done, self.stop_reason = True, reason
+            self.events.append({"type": "budget", "reason": reason})

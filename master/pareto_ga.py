@@ -1,0 +1,370 @@
+"""Steady-state asynchronous Pareto GA with shaping (Bongard 2011, III-C and III-E; SPEC 3).
+
+An ask/tell state machine: :meth:`ParetoShapingGA.ask` hands out the next job (or ``None`` when
+the GA must wait for results), :meth:`ParetoShapingGA.tell` takes a result. The serial driver
+alternates the two; the distributed master keeps several asks in flight. All random choices
+come from the one master generator, in an order that does not depend on stopping, so a run with
+stopping takes exactly the decisions of the run without it (the exactness invariant).
+
+Population slots hold members in one of these states:
+
+- ``pending``: a genome sent out for evaluation;
+- ``full``: evaluated on the whole current training set (front membership is decided by
+  :class:`~common.dominance.Front`);
+- ``stopped``: its bound was dominated during evaluation; it keeps the bound as fitness;
+- ``stale``: evaluated in an earlier epoch (before the training set grew).
+
+Dominated ``full``, ``stopped`` and ``stale`` members form the overwrite pool.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from common.bound import fitness
+from common.dominance import Front
+from common.jobs import Job, Result
+from common.ordering import EnvironmentOrder, recency_order
+from common.task import Task
+from master.bookkeeping import Counters, budget_exhausted
+
+PENDING, FULL, STOPPED, STALE = "pending", "full", "stopped", "stale"
+
+
+@dataclass
+class Member:
+    slot: int
+    genome_id: int
+    genome: Any
+    parent_id: int | None
+    state: str = PENDING
+    epoch: int = 0
+    values: dict[int, list[float]] = field(default_factory=dict)
+    fitness: np.ndarray | None = None
+    extras: dict[int, Any] = field(default_factory=dict)
+
+
+class ParetoShapingGA:
+    """The master's search state. Pure apart from the clocks it reads for budgets."""
+
+    def __init__(
+        self,
+        task: Task,
+        rng: np.random.Generator,
+        population: int,
+        budget: dict[str, float],
+        order: EnvironmentOrder = recency_order,
+    ) -> None:
+        self.task = task
+        self.rng = rng
+        self.order = order
+        self.budget = budget
+        self.thresholds = task.thresholds()
+        self.all_envs = tuple(task.environments)
+        self.training_set: list[int] = [int(rng.choice(self.all_envs))]
+        self.epoch = 0
+        self.base = 0
+        self.front = Front()
+        self.counters = Counters()
+        self.population: list[Member] = []
+        self._next_genome_id = 0
+        self._next_job_id = 0
+        for slot in range(population):
+            self.population.append(self._new_member(slot, task.random_genome(rng), None))
+        self._unissued_init: deque[int] = deque(range(population))
+        self._reeval_queue: deque[int] = deque()
+        self._reeval_outstanding: set[int] = set()
+        self._retry_queue: deque[Job] = deque()
+        self.jobs: dict[int, Job] = {}
+        self._slot_of_job: dict[int, int] = {}
+        self.done = False
+        self.success = False
+        self.stop_reason = ""
+        self.conquered: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self._history = hashlib.sha256()
+        self._wall0 = time.perf_counter()
+        self._cpu0 = time.process_time()
+        self._event("start", training_set=list(self.training_set))
+
+    # ------------------------------------------------------------------ helpers
+    def _new_member(self, slot: int, genome: Any, parent_id: int | None) -> Member:
+        member = Member(slot, self._next_genome_id, genome, parent_id, epoch=self.epoch)
+        self._next_genome_id += 1
+        return member
+
+    def _event(self, kind: str, **data: Any) -> None:
+        self.events.append({"type": kind, **data})
+
+    def drain_events(self) -> list[dict[str, Any]]:
+        out, self.events = self.events, []
+        return out
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self._wall0
+
+    def cpu_s(self) -> float:
+        return time.process_time() - self._cpu0
+
+    @property
+    def front_history_sha256(self) -> str:
+        return self._history.hexdigest()
+
+    def _record_front(self) -> None:
+        parts = [f"epoch={self.epoch};base={self.base}"]
+        for slot in self.front.sorted_keys():
+            member = self.population[slot]
+            vec = ",".join(float(x).hex() for x in self.front.fitness_of(slot))
+            parts.append(f"{member.genome_id}:{vec}")
+        self._history.update(("|".join(parts) + "\n").encode())
+
+    def front_members(self) -> list[Member]:
+        return [self.population[s] for s in self.front.sorted_keys()]
+
+    def front_matrix(self) -> np.ndarray:
+        m = self.front.matrix()
+        return m if m.size else np.zeros((0, len(self.task.objectives)))
+
+    def _job(self, member: Member, kind: str, envs: tuple[int, ...], stoppable: bool) -> Job:
+        job = Job(
+            job_id=self._next_job_id,
+            genome_id=member.genome_id,
+            genome=member.genome,
+            epoch=self.epoch,
+            base=self.base,
+            envs=envs,
+            training_set=tuple(self.training_set),
+            known={env: member.values[env] for env in self.training_set if env not in envs},
+            bar=self.front_matrix() if stoppable else np.zeros((0, len(self.task.objectives))),
+            stoppable=stoppable,
+            kind=kind,
+        )
+        self._next_job_id += 1
+        self.jobs[job.job_id] = job
+        self._slot_of_job[job.job_id] = member.slot
+        return job
+
+    # ---------------------------------------------------------------------- ask
+    def ask(self) -> Job | None:
+        """The next job to evaluate, or ``None`` if the GA must first hear back."""
+        if self.done:
+            return None
+        if self._retry_queue:
+            return self._retry(self._retry_queue.popleft())
+        if self._reeval_queue:
+            member = self.population[self._reeval_queue.popleft()]
+            new_env = self.training_set[-1]
+            return self._job(member, "reeval", (new_env,), stoppable=False)
+        if self._reeval_outstanding:
+            return None
+        order = self.order(self.training_set)
+        if self._unissued_init:
+            member = self.population[self._unissued_init.popleft()]
+            return self._job(member, "init", order, stoppable=True)
+        front = self.front.sorted_keys()
+        if not front:
+            return None
+        parent = self.population[front[int(self.rng.integers(len(front)))]]
+        pool = [m.slot for m in self.population if self._overwritable(m)]
+        if pool:
+            slot = pool[int(self.rng.integers(len(pool)))]
+        else:
+            # No dominated slot left: overwrite a non-dominated member other than the parent.
+            # That shrinks the dominated region, so stops decided against older fronts are void.
+            others = [s for s in front if s != parent.slot]
+            if not others:
+                return None
+            slot = others[int(self.rng.integers(len(others)))]
+            self.front.remove(slot)
+            self.base += 1
+            self._record_front()
+            self._event("front_shrink", base=self.base, slot=slot)
+        child = self._new_member(slot, self.task.mutate(parent.genome, self.rng), parent.genome_id)
+        self.population[slot] = child
+        return self._job(child, "child", order, stoppable=True)
+
+    def _overwritable(self, member: Member) -> bool:
+        if member.state in (STOPPED, STALE):
+            return True
+        return member.state == FULL and member.slot not in self.front
+
+    def _retry(self, old: Job) -> Job:
+        member = self.population[self._slot_of_job[old.job_id]]
+        job = self._job(member, old.kind, old.envs, old.stoppable)
+        job.attempt = old.attempt + 1
+        del self._slot_of_job[old.job_id]
+        return job
+
+    def requeue(self, job_id: int) -> bool:
+        """Hand an in-flight job out again (its worker vanished or its lease ran out)."""
+        job = self.jobs.pop(job_id, None)
+        if job is None:
+            return False
+        self.counters.requeued_jobs += 1
+        slot = self._slot_of_job[job_id]
+        if job.epoch != self.epoch:
+            del self._slot_of_job[job_id]
+            if self.population[slot].genome_id == job.genome_id:
+                self._make_stale(slot)
+            return True
+        self._retry_queue.append(job)
+        return True
+
+    # --------------------------------------------------------------------- tell
+    def tell(self, result: Result) -> None:
+        """Take one result. Late, duplicate and stale-epoch results are dropped and counted."""
+        job = self.jobs.get(result.job_id)
+        if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
+            self.counters.duplicate_results += 1
+            self._event("dropped_result", job_id=result.job_id, reason="unknown or duplicate")
+            return
+        del self.jobs[result.job_id]
+        slot = self._slot_of_job.pop(result.job_id)
+        member = self.population[slot]
+        self.counters.account(len(job.envs), result)
+        if result.epoch != self.epoch:
+            self.counters.discarded_results += 1
+            self._event("dropped_result", job_id=result.job_id, reason="stale epoch")
+            if member.genome_id == result.genome_id:
+                self._make_stale(slot)
+            self._check_budget()
+            return
+        if result.stopped is not None and result.base != self.base:
+            # the bar that stopped it may have held a member that is gone: void, evaluate again
+            self.counters.requeued_jobs += 1
+            self._retry_queue.append(job)
+            self._slot_of_job[job.job_id] = slot
+            self._event("void_stop", job_id=job.job_id, base=result.base)
+            return
+        self.counters.evaluations += 1
+        joined = False
+        if job.kind == "reeval":
+            member.values.update(result.values)
+            member.extras.update(result.extras)
+            member.epoch = self.epoch
+            self._reeval_outstanding.discard(slot)
+        elif result.stopped is not None:
+            self.counters.stopped_evaluations += 1
+            member.state = STOPPED
+            member.values = dict(result.values)
+            member.fitness = np.array(result.stopped.bound)
+            member.epoch = self.epoch
+        else:
+            member.values = dict(result.values)
+            member.extras = dict(result.extras)
+            member.fitness = fitness([member.values[env] for env in self.training_set])
+            member.state = FULL
+            member.epoch = self.epoch
+            joined, _ = self.front.insert(slot, member.fitness)
+            if joined:
+                self._record_front()
+        self._log_evaluation(job, result, member, joined)
+        if job.kind == "reeval":
+            if not self._reeval_outstanding and not self._reeval_queue:
+                self._finish_shaping()
+        elif joined and self._succeeds(member):
+            self._conquer(member)
+        self._check_budget()
+
+    def _log_evaluation(self, job: Job, result: Result, member: Member, joined: bool) -> None:
+        stop = result.stopped
+        self._event(
+            "evaluation",
+            job_id=job.job_id,
+            attempt=job.attempt,
+            kind=job.kind,
+            genome_id=member.genome_id,
+            parent_id=member.parent_id,
+            slot=member.slot,
+            epoch=self.epoch,
+            training_set_size=len(self.training_set),
+            envs=list(job.envs),
+            steps={str(k): v for k, v in result.steps.items()},
+            stopped_env=stop.env if stop else None,
+            stopped_step=stop.step if stop else None,
+            stopped_reason=stop.reason if stop else None,
+            fitness=None if member.fitness is None else [float(x) for x in member.fitness],
+            first_dominated=list(result.first_dominated) if result.first_dominated else None,
+            joined_front=joined,
+            front_size=len(self.front),
+            worker=result.worker,
+            wall_s=result.wall_s,
+            cpu_s=result.cpu_s,
+            steps_simulated=self.counters.steps_simulated,
+            master_cpu_s=self.cpu_s(),
+            master_wall_s=self.wall_s(),
+        )
+
+    # ------------------------------------------------------------------ shaping
+    def _succeeds(self, member: Member) -> bool:
+        """Every training environment meets every objective's threshold (per environment)."""
+        for env in self.training_set:
+            if np.any(np.asarray(member.values[env]) < self.thresholds):
+                return False
+        return True
+
+    def _conquer(self, member: Member) -> None:
+        k = len(self.training_set)
+        entry = {
+            "k": k,
+            "genome_id": member.genome_id,
+            "steps": self.counters.steps_simulated,
+            "cpu_s": self.cpu_s(),
+            "wall_s": self.wall_s(),
+            "evaluations": self.counters.evaluations,
+            "steps_by_variant": dict(self.counters.steps_by_variant),
+        }
+        self.conquered.append(entry)
+        self._event("shaping", **entry)
+        remaining = sorted(set(self.all_envs) - set(self.training_set))
+        if not remaining:
+            self.done, self.success, self.stop_reason = True, True, "success"
+            return
+        new_env = int(remaining[int(self.rng.integers(len(remaining)))])
+        self.training_set.append(new_env)
+        self.epoch += 1
+        for job in self._retry_queue:
+            self._slot_of_job.pop(job.job_id, None)
+        self._retry_queue.clear()
+        unissued = set(self._unissued_init)
+        for m in self.population:
+            # never-evaluated initial genomes stay queued; everyone else off the front is stale
+            if m.slot not in self.front and m.slot not in unissued:
+                self._make_stale(m.slot)
+        # outstanding jobs of the old epoch will be discarded when (if) they come back
+        for slot in self.front.sorted_keys():
+            self._reeval_queue.append(slot)
+            self._reeval_outstanding.add(slot)
+        self._history.update(f"shape epoch={self.epoch} env={new_env}\n".encode())
+        self._event("new_environment", epoch=self.epoch, env=new_env, k=len(self.training_set))
+
+    def _make_stale(self, slot: int) -> None:
+        member = self.population[slot]
+        member.state = STALE
+
+    def _finish_shaping(self) -> None:
+        members = self.front_members()
+        for m in members:
+            m.fitness = fitness([m.values[env] for env in self.training_set])
+            m.state = FULL
+        self.front.rebuild((m.slot, m.fitness) for m in members)
+        self._record_front()
+        for m in self.front_members():
+            if self._succeeds(m):
+                self._conquer(m)
+                return
+
+    # ------------------------------------------------------------------- budget
+    def _check_budget(self) -> None:
+        if self.done:
+            return
+        reason = budget_exhausted(self.budget, self.counters, self.wall_s(), self.cpu_s())
+        if reason:
+            self.done, self.stop_reason = True, reason
+            self.events.append({"type": "budget", "reason": reason})

@@ -1,0 +1,172 @@
+"""Setting up a run (task, config, search) and driving it serially in-process."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from common.config import read_config_file, resolve
+from common.errors import BadInput
+from common.jobs import Stopping
+from common.rng import master_rng
+from common.task import Task, load_task_class
+from master.crowding import DeterministicCrowding
+from master.pareto_ga import ParetoShapingGA
+from master.progress import Progress
+from master.rundir import RunDir
+from worker.evaluator import evaluate
+
+Search = ParetoShapingGA | DeterministicCrowding
+
+
+@dataclass
+class RunSpec:
+    """Everything that defines a run, resolved and validated."""
+
+    task_name: str
+    preset: str
+    stopping: Stopping
+    config: dict[str, Any]
+
+    @property
+    def seed(self) -> int:
+        return int(self.config["seed"])
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "task": self.task_name,
+            "preset": self.preset,
+            "stopping": self.stopping.name,
+            "config": self.config,
+        }
+
+
+def resolve_spec(
+    task_name: str,
+    preset: str,
+    stopping: str,
+    config_file: Path | None,
+    assignments: dict[str, str],
+    seed: int | None,
+) -> RunSpec:
+    """Validate everything a user gave; raises BadInput with a one-line reason."""
+    task_cls = load_task_class(task_name)
+    try:
+        stop = Stopping.parse(stopping)
+    except ValueError:
+        raise BadInput(
+            f"--stopping: {stopping!r} is not one of both, within, between, none"
+        ) from None
+    layers: list[dict[str, Any]] = []
+    if config_file is not None:
+        layers.append(read_config_file(config_file))
+    layers.append(dict(assignments))
+    if seed is not None:
+        layers.append({"seed": seed})
+    config = resolve(task_cls.config_fields(), task_cls.presets, preset, layers)
+    return RunSpec(task_name, preset, stop, config)
+
+
+def build(spec: RunSpec) -> tuple[Task, Search]:
+    task = load_task_class(spec.task_name)(spec.config)
+    rng = master_rng(spec.seed)
+    budget = {
+        "evaluations": spec.config["budget.evaluations"],
+        "steps": spec.config["budget.steps"],
+        "wall_s": spec.config["budget.wall_s"],
+        "cpu_s": spec.config["budget.cpu_s"],
+    }
+    population = int(spec.config["population"])
+    if task.algorithm == "crowding":
+        if population % 2:
+            raise BadInput("config key 'population': deterministic crowding needs an even size")
+        return task, DeterministicCrowding(task, rng, population, budget)  # type: ignore[arg-type]
+    if task.algorithm != "pareto":
+        raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
+    return task, ParetoShapingGA(task, rng, population, budget)
+
+
+def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[str, Any]:
+    c = search.counters
+    return {
+        "task": spec.task_name,
+        "preset": spec.preset,
+        "seed": spec.seed,
+        "stopping": spec.stopping.name,
+        "success": search.success,
+        "stop_reason": search.stop_reason,
+        "evaluations": c.evaluations,
+        "stopped_evaluations": c.stopped_evaluations,
+        "steps_simulated": c.steps_simulated,
+        "steps_by_variant": dict(c.steps_by_variant),
+        "envs_by_variant": dict(c.envs_by_variant),
+        "conquered": list(search.conquered),
+        "training_set": list(search.training_set),
+        "front_history_sha256": search.front_history_sha256,
+        "requeued_jobs": c.requeued_jobs,
+        "dropped_messages": dropped_messages,
+        "dropped_results": c.duplicate_results + c.discarded_results,
+        "wall_s": search.wall_s(),
+        "cpu_s": search.cpu_s(),
+    }
+
+
+def best_genomes(task: Task, search: Search) -> list[dict[str, Any]]:
+    if isinstance(search, DeterministicCrowding):
+        ranked = sorted(search.population, key=lambda ind: -ind.fitness)[:10]
+        return [
+            {
+                "genome_id": ind.genome_id,
+                "fitness": [ind.fitness],
+                "error": ind.error(),
+                "expression": str(ind.genome),
+                "genome": task.encode_genome(ind.genome),
+            }
+            for ind in ranked
+        ]
+    out = []
+    for m in search.front_members():
+        out.append(
+            {
+                "genome_id": m.genome_id,
+                "fitness": [float(x) for x in m.fitness] if m.fitness is not None else None,
+                "values": {str(env): v for env, v in m.values.items()},
+                "genome": task.encode_genome(m.genome),
+            }
+        )
+    return out
+
+
+def default_out_dir(spec: RunSpec) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{spec.task_name}-s{spec.seed}-{spec.stopping.name}-{stamp}"
+
+
+def run_serial(spec: RunSpec, out: Path, show_progress: bool = True) -> dict[str, Any]:
+    """Master and evaluator in one process, synchronous: the deterministic mode."""
+    task, search = build(spec)
+    rundir = RunDir(out)
+    rundir.write_config(spec.to_json())
+    progress = Progress(spec, enabled=show_progress)
+    try:
+        with progress:
+            while not search.done:
+                job = search.ask()
+                if job is None:
+                    raise RuntimeError("serial run has no job to evaluate but is not done")
+                search.tell(evaluate(task, job, spec.seed, spec.stopping))
+                rundir.log(search.drain_events())
+                progress.update(search)
+    except KeyboardInterrupt:
+        search.stop_reason = "interrupted"
+        raise
+    finally:
+        rundir.log(search.drain_events())
+        result = summary(spec, search)
+        rundir.write_summary(result)
+        rundir.write_best(best_genomes(task, search))
+        rundir.close()
+        task.close()
+    return result
