@@ -8,7 +8,7 @@ candidate evaluated on a training set of ``e`` environments of ``t`` steps each:
 
 with ``S_ik`` the partial sum over the ``s_i`` steps simulated so far in environment ``i``.
 Every unknown step is taken at its maximum, so ``f <= u`` at every moment, ``u`` starts at
-``Hmax`` and only falls. Sums over environments use :func:`math.fsum` (exactly rounded, so the
+``Hmax`` and only falls. Means over environments are computed exactly and rounded once (so the
 result does not depend on the order environments were evaluated in), and at completion the
 bound performs the very same float operations as the final fitness: ``u(end) == f`` bit for bit.
 
@@ -18,9 +18,9 @@ These are small pure functions; the evaluator's hot loop uses an equivalent incr
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
@@ -43,8 +43,11 @@ def env_bound(step_sum: float, steps_done: int, steps_per_env: int, hmax: float)
     """Optimistic per-environment value: the unsimulated steps count at ``hmax``.
 
     At ``steps_done == steps_per_env`` this is ``(S + 0.0) / t`` which equals ``env_value``
-    exactly, because adding ``0.0`` is exact.
+    exactly, because adding ``0.0`` is exact. Before the first step it is ``hmax`` itself
+    (``t * hmax / t`` may round away from it).
     """
+    if steps_done == 0:
+        return float(hmax)
     return (step_sum + (steps_per_env - steps_done) * hmax) / steps_per_env
 
 
@@ -54,7 +57,16 @@ def fitness(per_env_values: Sequence[Sequence[float]]) -> np.ndarray:
         raise ValueError("fitness of an empty training set is undefined")
     columns = zip(*per_env_values, strict=True)
     e = len(per_env_values)
-    return np.array([math.fsum(col) / e for col in columns], dtype=np.float64)
+    return np.array([exact_mean(col, e) for col in columns], dtype=np.float64)
+
+
+def exact_mean(values: Sequence[float], count: int) -> float:
+    """The correctly rounded mean: exact rational sum, one rounding at the end.
+
+    Independent of the order of ``values`` and equal to ``v`` when every value is ``v``,
+    which ``fsum(values) / count`` (two roundings) is not always.
+    """
+    return float(sum(map(Fraction, values), Fraction(0)) / count)
 
 
 def bound(

@@ -1,0 +1,66 @@
+"""A small task with known per-step contributions, for testing the core without physics.
+
+Genome: one gene per (environment, objective) in [0, 1]. In environment i, objective k earns
+``g[i, k]`` on even steps and the rest of a two-step budget on odd ones, with a conflict:
+objective 1 is damped by objective 0, so the front holds trade-offs. A little Gaussian noise
+from the per-evaluation generator checks that stopped evaluations consume a prefix of it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from common.bound import Objective
+from common.config import Field
+from common.genome import BoxSpace, GeneBlock
+from common.task import Episode, Task
+
+N_ENVS = 4
+N_OBJ = 2
+
+
+class SyntheticTask(Task):
+    name: ClassVar[str] = "synthetic"
+    fields: ClassVar[dict[str, Field]] = {
+        "threshold": Field(float, 0.45, 0.0, 1.0, "per-environment success threshold"),
+    }
+    presets: ClassVar[dict[str, dict[str, Any]]] = {
+        "paper": {"population": 20, "steps_per_env": 10, "mutation_rate": 0.2},
+        "small": {"population": 20, "steps_per_env": 10, "mutation_rate": 0.2},
+        "tiny": {"population": 12, "steps_per_env": 6, "mutation_rate": 0.3},
+    }
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        super().__init__(config)
+        self.space = BoxSpace.of([GeneBlock("levels", N_ENVS * N_OBJ, 0.0, 1.0)])
+        self.threshold = float(config["threshold"])
+
+    @property
+    def objectives(self) -> tuple[Objective, ...]:
+        return tuple(Objective(f"f{k}", 1.0, self.threshold) for k in range(N_OBJ))
+
+    @property
+    def environments(self) -> tuple[int, ...]:
+        return tuple(range(N_ENVS))
+
+    def random_genome(self, rng: np.random.Generator) -> np.ndarray:
+        return self.space.sample(rng)
+
+    def mutate(self, genome: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self.space.mutate(genome, rng, float(self.config["mutation_rate"]))
+
+    def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
+        g = np.asarray(genome).reshape(N_ENVS, N_OBJ)[env_id]
+        levels = (g[0], g[1] * (1.0 - 0.5 * g[0]))
+        trace = []
+        for step in range(self.steps_per_env):
+            noise = rng.normal(0.0, 0.01)
+            if step % 2 == 0:
+                h = tuple(min(1.0, max(0.0, lv * 0.5 + noise)) for lv in levels)
+            else:
+                h = tuple(min(1.0, max(0.0, lv * 1.5 - noise)) for lv in levels)
+            trace.append(h)
+            yield h
+        return {"trace": trace}

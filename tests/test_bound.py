@@ -1,0 +1,77 @@
+"""Properties of the optimistic bound (SPEC 2): starts at Hmax, never rises, ends at f."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.bound import bound, bound_from_known, env_value, fitness
+
+unit = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
+
+
+@st.composite
+def evaluations(draw):
+    """Per-step contributions H[i][j][k] <= hmax[k] for e environments of t steps."""
+    n_obj = draw(st.integers(1, 3))
+    e = draw(st.integers(1, 4))
+    t = draw(st.integers(1, 12))
+    hmax = draw(st.lists(st.floats(0.0, 5.0), min_size=n_obj, max_size=n_obj))
+    h = [[[draw(unit) * hmax[k] for k in range(n_obj)] for _ in range(t)] for _ in range(e)]
+    return hmax, t, h
+
+
+def trajectory(hmax, t, h):
+    """The bound after every step, simulating environments in order."""
+    e, n_obj = len(h), len(hmax)
+    sums = [[0.0] * n_obj for _ in range(e)]
+    done = [0] * e
+    out = [bound(sums, done, t, hmax)]
+    for i in range(e):
+        for j in range(t):
+            for k in range(n_obj):
+                sums[i][k] += h[i][j][k]
+            done[i] += 1
+            out.append(bound(sums, done, t, hmax))
+    return out, sums
+
+
+@given(evaluations())
+@settings(max_examples=200, deadline=None)
+def test_bound_starts_at_hmax_never_rises_and_ends_at_fitness(ev):
+    hmax, t, h = ev
+    traj, sums = trajectory(hmax, t, h)
+    assert np.array_equal(traj[0], np.array(hmax, dtype=float))
+    for before, after in zip(traj, traj[1:], strict=False):
+        # the float partial sums may round up by an ulp; the evaluator's guard covers far more
+        slack = 1e-12 * (1.0 + np.abs(before))
+        assert np.all(after <= before + slack), (before, after)
+    final = fitness([[env_value(s, t) for s in row] for row in sums])
+    assert np.array_equal(traj[-1], final)  # bit for bit, not approximately
+
+
+@given(evaluations(), st.randoms(use_true_random=False))
+@settings(max_examples=100, deadline=None)
+def test_fitness_does_not_depend_on_environment_order(ev, rnd):
+    hmax, t, h = ev
+    _, sums = trajectory(hmax, t, h)
+    rows = [[env_value(s, t) for s in row] for row in sums]
+    shuffled = rows[:]
+    rnd.shuffle(shuffled)
+    assert np.array_equal(fitness(rows), fitness(shuffled))
+
+
+@given(evaluations())
+@settings(max_examples=100, deadline=None)
+def test_bound_from_known_matches_bound(ev):
+    hmax, t, h = ev
+    e = len(h)
+    _, sums = trajectory(hmax, t, h)
+    known = {i: [env_value(s, t) for s in sums[i]] for i in range(e // 2)}
+    partial = {i: (sums[i], t) for i in range(e // 2, e)}
+    u = bound_from_known(known, partial, list(range(e)), t, hmax)
+    assert np.array_equal(u, bound(sums, [t] * e, t, hmax))
+    # an environment not yet started counts at hmax
+    untouched = bound_from_known({}, {}, list(range(e)), t, hmax)
+    assert np.array_equal(untouched, np.array(hmax, dtype=float))
