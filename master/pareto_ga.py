@@ -99,8 +99,8 @@ class ParetoShapingGA:
         self._next_genome_id += 1
         return member
 
-    def _event(self, kind: str, **data: Any) -> None:
-        self.events.append({"type": kind, **data})
+    def _event(self, event_type: str, /, **data: Any) -> None:
+        self.events.append({"type": event_type, **data})
 
     def drain_events(self) -> list[dict[str, Any]]:
         out, self.events = self.events, []

@@ -1,0 +1,140 @@
+"""The evaluator on a task with known per-step contributions (no physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.accounting import variant_steps
+from common.bound import fitness
+from common.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
+from common.rng import master_rng
+from synthetic import SyntheticTask
+from worker.evaluator import evaluate
+
+SEED = 5
+MODES = ("none", "within", "between", "both")
+
+
+@pytest.fixture
+def task() -> SyntheticTask:
+    return SyntheticTask({"threshold": 0.45, "steps_per_env": 8, "mutation_rate": 0.2})
+
+
+def job_for(genome, bar, envs=(3, 1, 0, 2)) -> Job:
+    return Job(
+        job_id=1,
+        genome_id=42,
+        genome=genome,
+        epoch=0,
+        base=0,
+        envs=envs,
+        training_set=tuple(sorted(envs)),
+        bar=np.asarray(bar, dtype=float),
+    )
+
+
+def full_values(task, genome, envs):
+    res = evaluate(task, job_for(genome, np.zeros((0, 2)), envs), SEED, Stopping.parse("none"))
+    assert res.stopped is None
+    return res
+
+
+def test_without_a_bar_every_mode_simulates_everything(task):
+    genome = task.random_genome(master_rng(1))
+    for mode in MODES:
+        res = evaluate(task, job_for(genome, np.zeros((0, 2))), SEED, Stopping.parse(mode))
+        assert res.stopped is None and res.first_dominated is None
+        assert res.steps_simulated == 4 * task.steps_per_env
+        assert set(res.values) == {0, 1, 2, 3}
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_steps_match_the_counterfactual_of_the_full_run(task, mode):
+    rng = master_rng(2)
+    stopping = Stopping.parse(mode)
+    checked = 0
+    for _ in range(40):
+        genome = task.random_genome(rng)
+        bar = rng.uniform(0.2, 0.9, size=(3, 2))
+        full = evaluate(task, job_for(genome, bar), SEED, Stopping.parse("none"))
+        res = evaluate(task, job_for(genome, bar), SEED, stopping)
+        # where the bound first became dominated does not depend on the mode
+        assert res.first_dominated == full.first_dominated
+        expected = variant_steps(4, task.steps_per_env, full.first_dominated)[stopping.variant]
+        assert res.steps_simulated == expected
+        # environments run to the end give the very same values (same noise prefix)
+        for env, v in res.values.items():
+            assert v == full.values[env]
+        checked += res.first_dominated is not None
+    assert checked >= 5, "the bars were too weak to exercise stopping"
+
+
+def test_a_stop_is_safe_bound_above_final_and_dominated(task):
+    rng = master_rng(3)
+    stops = 0
+    for _ in range(60):
+        genome = task.random_genome(rng)
+        bar = rng.uniform(0.2, 0.9, size=(3, 2))
+        res = evaluate(task, job_for(genome, bar), SEED, Stopping.parse("both"))
+        if res.stopped is None:
+            continue
+        stops += 1
+        full = full_values(task, genome, (3, 1, 0, 2))
+        f = fitness([full.values[e] for e in (0, 1, 2, 3)])
+        u = np.array(res.stopped.bound)
+        assert np.all(f <= u)  # the final fitness never exceeds the recorded bound
+        assert np.any(np.all(bar > u, axis=1))  # and that bound really is dominated
+        # a stopped candidate could not have been on the front: the bar dominates f too
+        assert np.any(np.all(bar > f, axis=1))
+        assert res.stopped.reason in (STOP_WITHIN, STOP_BETWEEN)
+    assert stops >= 5
+
+
+def test_within_stops_mid_environment_and_between_at_its_end(task):
+    genome = np.full(8, 0.1)  # weak everywhere: the first check after step 1 is dominated?
+    bar = np.array([[0.95, 0.95]])
+    w = evaluate(task, job_for(genome, bar), SEED, Stopping.parse("within"))
+    b = evaluate(task, job_for(genome, bar), SEED, Stopping.parse("between"))
+    assert w.first_dominated is not None
+    pos, step = w.first_dominated
+    assert step < task.steps_per_env
+    assert w.stopped.reason == STOP_WITHIN and w.stopped.step == step
+    # within only: later environments still start and stop after one step each
+    assert [w.steps[e] for e in (3, 1, 0, 2)][pos + 1 :] == [1] * (3 - pos)
+    assert b.stopped.reason == STOP_BETWEEN
+    assert b.steps[(3, 1, 0, 2)[pos]] == task.steps_per_env
+    assert len(b.steps) == pos + 1
+
+
+def test_a_live_bar_source_is_picked_up_between_steps(task):
+    genome = np.full(8, 0.1)
+    polls = []
+
+    def source():
+        polls.append(1)
+        return np.array([[0.95, 0.95]]) if len(polls) == 3 else None
+
+    res = evaluate(task, job_for(genome, np.zeros((0, 2))), SEED, Stopping.parse("both"), source)
+    assert res.first_dominated == (0, 3)
+    assert res.steps_simulated == 3
+
+
+def test_known_environments_enter_the_bound(task):
+    genome = np.full(8, 0.1)
+    job = job_for(genome, np.array([[0.95, 0.95]]), envs=(2,))
+    job.training_set = (0, 2)
+    job.known = {0: [1.0, 1.0]}  # a perfect known environment keeps the bound high
+    res = evaluate(task, job, SEED, Stopping.parse("both"))
+    assert res.stopped is None or np.all(np.array(res.stopped.bound) >= 0.5)
+    job.known = {0: [0.0, 0.0]}
+    res = evaluate(task, job, SEED, Stopping.parse("both"))
+    assert res.stopped is not None
+
+
+def test_unstoppable_jobs_ignore_the_bar(task):
+    genome = np.full(8, 0.1)
+    job = job_for(genome, np.array([[0.95, 0.95]]))
+    job.stoppable = False
+    res = evaluate(task, job, SEED, Stopping.parse("both"))
+    assert res.stopped is None and res.steps_simulated == 4 * task.steps_per_env

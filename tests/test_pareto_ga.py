@@ -1,0 +1,108 @@
+"""The steady-state Pareto GA with shaping, on the synthetic task (serial and out of order)."""
+
+from __future__ import annotations
+
+import pytest
+
+from common.accounting import VARIANTS
+from master.run import build, resolve_spec
+from worker.evaluator import evaluate
+
+TASK = "synthetic:SyntheticTask"
+
+
+def spec(stopping="both", **overrides):
+    sets = {"budget.evaluations": "600", **{k: str(v) for k, v in overrides.items()}}
+    return resolve_spec(TASK, "tiny", stopping, None, sets, seed=3)
+
+
+def run(s, max_jobs=5000):
+    task, ga = build(s)
+    for _ in range(max_jobs):
+        if ga.done:
+            break
+        job = ga.ask()
+        assert job is not None
+        ga.tell(evaluate(task, job, s.seed, s.stopping))
+    assert ga.done
+    return ga
+
+
+def test_shaping_adds_environments_and_advances_epochs():
+    ga = run(spec())
+    assert len(ga.conquered) >= 2
+    assert ga.epoch == len(ga.training_set) - 1 == len(ga.conquered) - (1 if ga.success else 0)
+    assert [c["k"] for c in ga.conquered] == list(range(1, len(ga.conquered) + 1))
+    assert len(set(ga.training_set)) == len(ga.training_set)
+    # every front member is evaluated on the whole training set
+    for m in ga.front_members():
+        assert set(m.values) >= set(ga.training_set)
+
+
+def test_a_budget_ends_the_run():
+    ga = run(spec(**{"budget.evaluations": 25, "threshold": 0.99}))
+    assert ga.stop_reason == "budget.evaluations"
+    assert ga.counters.evaluations == 25
+    ga = run(spec(**{"budget.evaluations": 0, "budget.steps": 400, "threshold": 0.99}))
+    assert ga.stop_reason == "budget.steps"
+    assert ga.counters.steps_simulated >= 400
+
+
+@pytest.mark.parametrize("mode", ["within", "between", "both"])
+def test_stopping_takes_the_decisions_of_the_full_run(mode):
+    full = run(spec("none", threshold=0.6))
+    stopped = run(spec(mode, threshold=0.6))
+    assert stopped.front_history_sha256 == full.front_history_sha256
+    assert stopped.conquered and [c["k"] for c in stopped.conquered] == [
+        c["k"] for c in full.conquered
+    ]
+    variant = stopped.counters.steps_by_variant
+    assert full.counters.steps_by_variant == variant
+    assert stopped.counters.steps_simulated == variant[spec(mode).stopping.variant]
+    assert full.counters.steps_simulated == variant["ws0bs0"]
+    assert stopped.counters.steps_simulated < full.counters.steps_simulated
+    assert set(variant) == set(VARIANTS)
+
+
+def test_results_of_an_earlier_epoch_are_discarded():
+    s = spec("none", threshold=0.5)
+    task, ga = build(s)
+    in_flight = []
+    discarded_seen = False
+    for _ in range(3000):
+        if ga.done:
+            break
+        job = ga.ask()
+        if job is not None and len(in_flight) < 6:
+            in_flight.append(job)
+            continue
+        if job is not None:
+            in_flight.append(job)
+        # answer the oldest job last: it is the likeliest to belong to an old epoch
+        pick = in_flight.pop(1 if len(in_flight) > 1 else 0)
+        epoch_before = ga.epoch
+        ga.tell(evaluate(task, pick, s.seed, s.stopping))
+        if pick.epoch < epoch_before:
+            discarded_seen = True
+    assert ga.epoch >= 1
+    assert discarded_seen and ga.counters.discarded_results >= 1
+    # a discarded result never enters the front
+    for m in ga.front_members():
+        assert m.epoch == ga.epoch
+
+
+def test_duplicates_and_requeues_are_handled_once():
+    s = spec("both")
+    task, ga = build(s)
+    job = ga.ask()
+    res = evaluate(task, job, s.seed, s.stopping)
+    assert ga.requeue(job.job_id)
+    retry = ga.ask()
+    assert retry.genome_id == job.genome_id and retry.attempt == job.attempt + 1
+    ga.tell(res)  # the first attempt comes back late: dropped
+    assert ga.counters.duplicate_results == 1 and ga.counters.evaluations == 0
+    res2 = evaluate(task, retry, s.seed, s.stopping)
+    ga.tell(res2)
+    ga.tell(res2)  # and twice: dropped
+    assert ga.counters.evaluations == 1 and ga.counters.duplicate_results == 2
+    assert ga.counters.requeued_jobs == 1
