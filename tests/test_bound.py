@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -43,7 +45,7 @@ def test_bound_starts_at_hmax_never_rises_and_ends_at_fitness(ev):
     hmax, t, h = ev
     traj, sums = trajectory(hmax, t, h)
     assert np.array_equal(traj[0], np.array(hmax, dtype=float))
-    for before, after in zip(traj, traj[1:], strict=False):
+    for before, after in itertools.pairwise(traj):
         # the float partial sums may round up by an ulp; the evaluator's guard covers far more
         slack = 1e-12 * (1.0 + np.abs(before))
         assert np.all(after <= before + slack), (before, after)

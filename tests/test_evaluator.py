@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from synthetic import SyntheticTask
 
 from common.accounting import variant_steps
 from common.bound import fitness
 from common.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
 from common.rng import master_rng
-from synthetic import SyntheticTask
 from worker.evaluator import evaluate
 
 SEED = 5
