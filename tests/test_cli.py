@@ -1,0 +1,78 @@
+"""The ``evo`` command as a user runs it: exactness pair and bad input, in real processes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+# the installed console script next to this interpreter, as a user would call it
+_SCRIPT = Path(sys.executable).with_name("evo")
+EVO = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "master.cli"]
+
+
+def evo(*args: str, cwd: Path | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*EVO, *args], capture_output=True, text=True, timeout=timeout, cwd=cwd, check=False
+    )
+
+
+def test_symreg_tiny_exactness_pair(tmp_path):
+    common = ["run", "symreg", "--preset", "tiny", "--seed", "11", "--workers", "0"]
+    common += ["--deterministic", "--quiet"]
+    a = evo(*common, "--stopping", "none", "--out", str(tmp_path / "A"))
+    b = evo(*common, "--stopping", "both", "--out", str(tmp_path / "B"))
+    assert a.returncode == 0, a.stderr
+    assert b.returncode == 0, b.stderr
+    sa = json.loads((tmp_path / "A" / "summary.json").read_text())
+    sb = json.loads((tmp_path / "B" / "summary.json").read_text())
+    assert sa["front_history_sha256"] == sb["front_history_sha256"]
+    assert sb["steps_simulated"] < sa["steps_simulated"]
+    assert sa["steps_by_variant"]["ws1bs1"] == sb["steps_simulated"]
+    assert sa["evaluations"] == sb["evaluations"]
+    for key in ("task", "seed", "stopping", "success", "conquered", "wall_s", "cpu_s"):
+        assert key in sb
+    events = (tmp_path / "B" / "events.jsonl").read_text().splitlines()
+    assert len(events) > 10 and all(json.loads(line)["type"] for line in events)
+    assert (tmp_path / "B" / "best.json").exists()
+
+
+BAD_CONFIG_TOML = "population = [unclosed\n"
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["run", "nosuchtask"], "unknown task"),
+        (["run", "symreg", "--set", "nosuchkey=1"], "nosuchkey"),
+        (["run", "symreg", "--set", "population=-5"], "population"),
+        (["run", "symreg", "--set", "population=many"], "population"),
+        (["run", "symreg", "--set", "novalue"], "novalue"),
+        (["run", "symreg", "--stopping", "sometimes"], "stopping"),
+        (["run", "symreg", "--preset", "huge"], "huge"),
+        (["run", "symreg", "--workers", "-1"], "workers"),
+        (["run", "symreg", "--bogus-flag"], "bogus"),
+        (["run", "symreg", "--config", "{missing}"], "missing.toml"),
+        (["run", "symreg", "--config", "{malformed}"], "malformed.toml"),
+        (["run", "symreg", "--config", "{badjson}"], "badjson.json"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
+    (tmp_path / "malformed.toml").write_text(BAD_CONFIG_TOML)
+    (tmp_path / "badjson.json").write_text('{"population": ')
+    paths = {
+        "missing": str(tmp_path / "missing.toml"),
+        "malformed": str(tmp_path / "malformed.toml"),
+        "badjson": str(tmp_path / "badjson.json"),
+    }
+    args = [a.format(**paths) for a in args]
+    res = evo(*args, "--out", str(tmp_path / "out"), cwd=tmp_path, timeout=60)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "out").exists()

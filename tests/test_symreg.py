@@ -1,0 +1,93 @@
+"""Symbolic regression trees, variation operators and the crowding search."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.tasks.symreg import ADD, CONST, COS, SIN, SymbolicRegressionTask, Tree, X, grow
+from common.tasks.symreg import evaluate_tree as run_tree
+from master.run import build, resolve_spec
+from worker.evaluator import evaluate
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+def task(**overrides) -> SymbolicRegressionTask:
+    sets = {k: str(v) for k, v in overrides.items()}
+    return build(resolve_spec("symreg", "tiny", "both", None, sets, seed=4))[0]
+
+
+def test_tree_evaluation_matches_the_expression():
+    # sin(x + 0.5) + cos(x) in prefix order
+    tree = Tree((ADD, SIN, ADD, X, CONST, COS, X), (0, 0, 0, 0, 0.5, 0, 0))
+    x = np.linspace(-1, 1, 11)
+    assert np.allclose(run_tree(tree, x), np.sin(x + 0.5) + np.cos(x))
+    assert str(tree) == "(sin((x + 0.5)) + cos(x))"
+    assert tree.depth() == 3
+    assert run_tree(Tree((CONST,), (0.25,)), x).shape == x.shape
+
+
+@given(seeds, st.integers(0, 7))
+@settings(max_examples=100, deadline=None)
+def test_grow_respects_depth_and_wire_round_trip(seed, depth):
+    tree = grow(np.random.default_rng(seed), depth)
+    assert tree.depth() <= depth
+    assert tree.subtree_end(0) == len(tree)
+    assert Tree.from_wire(tree.to_wire()) == tree
+
+
+@given(seeds)
+@settings(max_examples=60, deadline=None)
+def test_mutation_and_crossover_give_valid_trees_within_the_cap(seed):
+    t = task(max_depth=6)
+    rng = np.random.default_rng(seed)
+    a, b = t.random_genome(rng), t.random_genome(rng)
+    for _ in range(5):
+        a = t.mutate(a, rng)
+        assert a.subtree_end(0) == len(a) and a.depth() <= 6
+    c, d = t.crossover(a, b, rng)
+    for tree in (c, d):
+        assert tree.subtree_end(0) == len(tree) and tree.depth() <= 6
+    # crossover swaps material: node counts are conserved
+    assert len(c) + len(d) == len(a) + len(b)
+
+
+def test_target_has_exactly_the_configured_depth_and_points_are_deterministic():
+    t = task(target_depth=4)
+    assert t.target.depth() == 4
+    again = task(target_depth=4)
+    assert np.array_equal(t.point(3), again.point(3))
+    assert not np.array_equal(t.point(3), t.point(4))
+
+
+def test_episode_value_is_minus_the_mean_squared_error():
+    t = task(steps_per_env=4)
+    tree = Tree((SIN, X), (0, 0))
+    from common.jobs import Job, Stopping
+
+    job = Job(0, 0, tree, 0, 0, envs=(2,), training_set=(2,))
+    res = evaluate(t, job, 4, Stopping.parse("none"))
+    mse = float(np.mean((np.sin(t.point(2)) - t.target_output(2)) ** 2))
+    assert np.isclose(res.values[2][0], -mse, rtol=1e-12)
+    assert res.steps[2] == 4
+
+
+def test_crowding_with_and_without_stopping_has_identical_history():
+    hashes, steps, variants = {}, {}, {}
+    for mode in ("none", "both", "within"):
+        spec = resolve_spec("symreg", "tiny", mode, None, {"generations": "4"}, seed=2)
+        t, search = build(spec)
+        for _ in range(10_000):
+            if search.done:
+                break
+            search.tell(evaluate(t, search.ask(), spec.seed, spec.stopping))
+        assert search.done
+        hashes[mode] = search.front_history_sha256
+        steps[mode] = search.counters.steps_simulated
+        variants[mode] = dict(search.counters.steps_by_variant)
+    assert hashes["none"] == hashes["both"] == hashes["within"]
+    assert steps["both"] < steps["none"]
+    assert variants["none"]["ws1bs1"] == steps["both"]
+    assert variants["none"] == variants["both"]
