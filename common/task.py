@@ -86,6 +86,16 @@ class Task(ABC):
     def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
         """Simulate ``genome`` in ``env_id`` for ``steps_per_env`` steps, yielding H per step."""
 
+    def render_frame(self, width: int, height: int) -> np.ndarray:
+        """An RGB image (height x width x 3, uint8) of the current simulation state.
+
+        Only simulated tasks can render; they build their worlds with visual shapes once
+        ``self.visual`` is set (visual shapes do not change the dynamics).
+        """
+        raise BadInput(f"task {self.name} has nothing to render")
+
+    visual: bool = False
+
     def close(self) -> None:  # noqa: B027 - optional hook, most tasks hold nothing
         """Release simulator resources."""
 

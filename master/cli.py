@@ -69,6 +69,77 @@ def run(
     )
 
 
+@app.command()
+def replay(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory")],
+    genome: Annotated[int | None, typer.Option(help="genome id (default: the best)")] = None,
+    env: Annotated[int | None, typer.Option(help="one environment (default: all logged)")] = None,
+    gif: Annotated[Path | None, typer.Option(help="render to this GIF (headless)")] = None,
+) -> None:
+    """Re-simulate a stored genome; check it reproduces its logged values."""
+    from master.replay import replay as do_replay
+
+    result = do_replay(run_dir, genome, env, gif)
+    for e, v in sorted(result.values.items()):
+        logged = result.logged.get(e)
+        status = (
+            "" if logged is None else ("  = logged" if logged == v else f"  != logged {logged}")
+        )
+        print(f"genome {result.genome_id} env {e}: {[round(x, 6) for x in v]}{status}")
+    if gif is not None:
+        print(f"{gif}: {result.frames} frames")
+    if not result.reproduced:
+        print("evo: replay did not reproduce the logged values", file=sys.stderr)
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    run_dirs: Annotated[list[Path], typer.Argument(help="run directories")],
+    out: Annotated[
+        Path | None, typer.Option(help="output directory (default RUN_DIR/report)")
+    ] = None,
+) -> None:
+    """Figures (PNG, SVG) and a text summary of one or more runs."""
+    from master.report import write_report
+
+    for run_dir in run_dirs:
+        target = out / run_dir.name if out is not None and len(run_dirs) > 1 else out
+        for path in write_report(run_dir, target):
+            print(path)
+
+
+@app.command()
+def bench(
+    task: Annotated[str, typer.Argument(help="quadruped or arm")],
+    episodes: Annotated[int, typer.Option(min=1, help="episodes per measurement")] = 9,
+    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "paper",
+    json_: Annotated[bool, typer.Option("--json", help="print JSON only")] = False,
+) -> None:
+    """Evaluator steps/s against raw physics stepping of the same robot."""
+    import json as json_module
+
+    from master.run import build, resolve_spec
+    from worker.bench import bench as measure
+
+    spec = resolve_spec(task, preset, "both", None, {}, None)
+    sim_task, _ = build(spec)
+    if not hasattr(sim_task, "sim"):
+        raise BadInput(f"task {task} has no physics to benchmark")
+    try:
+        figures = measure(sim_task, episodes)
+    finally:
+        sim_task.close()
+    if json_:
+        print(json_module.dumps(figures))
+    else:
+        print(
+            f"{task}: raw {figures['raw_steps_per_s']:.0f} steps/s, evaluator "
+            f"{figures['evaluator_steps_per_s']:.0f} steps/s, "
+            f"cost ratio {figures['cost_ratio']:.2f}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: maps bad input to one line and exit code 2, never a traceback."""
     args = sys.argv[1:] if argv is None else argv

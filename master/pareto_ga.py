@@ -286,6 +286,7 @@ class ParetoShapingGA:
             training_set_size=len(self.training_set),
             envs=list(job.envs),
             steps={str(k): v for k, v in result.steps.items()},
+            values={str(k): v for k, v in result.values.items()},
             stopped_env=stop.env if stop else None,
             stopped_step=stop.step if stop else None,
             stopped_reason=stop.reason if stop else None,
@@ -355,6 +356,14 @@ class ParetoShapingGA:
             m.state = FULL
         self.front.rebuild((m.slot, m.fitness) for m in members)
         self._record_front()
+        self._event(
+            "front_rebuilt",
+            epoch=self.epoch,
+            members=[
+                {"genome_id": m.genome_id, "fitness": [float(x) for x in m.fitness]}
+                for m in self.front_members()
+            ],
+        )
         for m in self.front_members():
             if self._succeeds(m):
                 self._conquer(m)

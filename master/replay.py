@@ -1,0 +1,113 @@
+"""``evo replay``: re-simulate a stored genome and check it reproduces its logged values.
+
+The per-evaluation generator is keyed by (run seed, genome id, environment), so a replay sees
+exactly the noise of the logged evaluation, and a full episode gives bit-identical values on
+the same machine. Frames come from the task's headless renderer (pybullet TinyRenderer).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.bound import env_value
+from common.errors import BadInput
+from common.jobs import Stopping
+from common.rng import evaluation_rng
+from common.task import Task, load_task_class
+from master.rundir import BEST, CONFIG
+
+
+@dataclass
+class ReplayResult:
+    genome_id: int
+    values: dict[int, list[float]]
+    logged: dict[int, list[float]]
+    frames: int = 0
+
+    @property
+    def reproduced(self) -> bool:
+        return all(self.values[e] == self.logged[e] for e in self.logged if e in self.values)
+
+
+def _read(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BadInput(f"{path}: no such file (is this a run directory?)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise BadInput(f"{path}: unreadable ({exc})") from None
+
+
+def load_task(run_dir: Path) -> tuple[Task, dict[str, Any]]:
+    stored = _read(Path(run_dir) / CONFIG)
+    Stopping.parse(stored["stopping"])
+    task = load_task_class(stored["task"])(stored["config"])
+    return task, stored
+
+
+def choose(best: list[dict[str, Any]], genome_id: int | None) -> dict[str, Any]:
+    """The stored genome ``genome_id``, or the best: highest product of its objectives."""
+    if not best:
+        raise BadInput("best.json holds no genomes")
+    if genome_id is not None:
+        for entry in best:
+            if entry["genome_id"] == genome_id:
+                return entry
+        ids = ", ".join(str(e["genome_id"]) for e in best)
+        raise BadInput(f"--genome {genome_id}: not among the stored genomes ({ids})")
+    return max(best, key=lambda e: float(np.prod(e["fitness"])) if e.get("fitness") else -np.inf)
+
+
+def replay(
+    run_dir: Path,
+    genome_id: int | None = None,
+    env: int | None = None,
+    gif: Path | None = None,
+    frame_every: int = 0,
+    size: tuple[int, int] = (320, 240),
+) -> ReplayResult:
+    task, stored = load_task(run_dir)
+    entry = choose(_read(Path(run_dir) / BEST), genome_id)
+    genome = task.decode_genome(entry["genome"])
+    logged = {int(k): [float(x) for x in v] for k, v in (entry.get("values") or {}).items()}
+    if env is not None:
+        if env not in task.environments:
+            raise BadInput(f"--env {env}: task {task.name} has environments {task.environments}")
+        envs = [env]
+    else:
+        envs = sorted(logged) or [task.environments[0]]
+    seed = int(stored["config"]["seed"])
+    task.visual = gif is not None
+    every = frame_every or max(1, task.steps_per_env // 100)
+    frames: list[np.ndarray] = []
+    values: dict[int, list[float]] = {}
+    try:
+        for e in envs:
+            sums = np.zeros(len(task.objectives)).tolist()
+            episode = task.episode(genome, e, evaluation_rng(seed, entry["genome_id"], e))
+            for step, h in enumerate(episode):
+                for k, x in enumerate(h):
+                    sums[k] += x
+                if gif is not None and step % every == 0:
+                    frames.append(task.render_frame(*size))
+            values[e] = [env_value(s, task.steps_per_env) for s in sums]
+    finally:
+        task.close()
+    if gif is not None:
+        write_gif(frames, gif)
+    return ReplayResult(entry["genome_id"], values, logged, len(frames))
+
+
+def write_gif(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
+    from PIL import Image
+
+    if not frames:
+        raise BadInput("nothing was rendered")
+    images = [Image.fromarray(f) for f in frames]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)

@@ -1,0 +1,455 @@
+"""Figures and a text summary of a run directory (finished or interrupted).
+
+:func:`write_report` is the only function that touches files. Everything else turns the event
+stream of ``events.jsonl`` into plain series, one value per evaluation event (the x axis of the
+Pareto-GA figure is "evaluations so far", counting evaluation events only) or per generation.
+
+- Pareto-GA runs (evaluation events whose ``fitness`` is a list) get the paper's Fig. 3 as
+  ``fig3.png``/``fig3.svg``: (a) best and mean scalar fitness (the product of the objectives),
+  (b) front size, (c) environments started per genome against the training-set size, (d) steps
+  per genome; dashed vertical lines mark shaping events.
+- Crowding runs (``generation`` events) get ``symreg.png``/``symreg.svg``: best and mean error
+  per generation and the cumulative cost in steps and CPU seconds.
+- Every run gets ``summary.txt``.
+
+Figures are drawn with matplotlib's object-oriented API on Agg canvases (no pyplot, no window).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.errors import BadInput
+from master.rundir import CONFIG, EVENTS, SUMMARY
+
+Event = dict[str, Any]
+BASELINE = "ws0bs0"
+VARIANT_ORDER = ("ws0bs0", "ws1bs0", "ws0bs1", "ws1bs1")
+
+
+@dataclass(frozen=True)
+class RunData:
+    """What a run directory holds, parsed."""
+
+    run_dir: Path
+    spec: dict[str, Any]  # config.json: task, preset, stopping, config
+    events: list[Event]
+    summary: dict[str, Any] | None  # None when summary.json is missing (interrupted run)
+    malformed_lines: int
+
+    @property
+    def population(self) -> int:
+        return int(self.spec.get("config", {}).get("population", 1)) or 1
+
+
+# ------------------------------------------------------------------------ reading
+def parse_event_lines(lines: Iterable[str]) -> tuple[list[Event], int]:
+    """Events of JSON lines and the number of malformed lines skipped (blank lines are ignored).
+
+    A line is malformed when it is not valid JSON or not a JSON object with a string ``type``.
+    """
+    events: list[Event] = []
+    bad = 0
+    for line in lines:
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            bad += 1
+            continue
+        if not isinstance(row, dict) or not isinstance(row.get("type"), str):
+            bad += 1
+            continue
+        events.append(row)
+    return events, bad
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BadInput(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(f"{path}: cannot read JSON ({type(exc).__name__})") from None
+
+
+def load_run(run_dir: Path) -> RunData:
+    """Read a run directory; raises BadInput (one line, naming the file) when it is unusable."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise BadInput(f"{run_dir}: run directory does not exist")
+    events_path = run_dir / EVENTS
+    try:
+        with open(events_path, encoding="utf-8", errors="replace") as fh:
+            events, bad = parse_event_lines(fh)
+    except FileNotFoundError:
+        raise BadInput(f"{events_path}: no such file") from None
+    except OSError as exc:
+        raise BadInput(f"{events_path}: cannot read ({exc.strerror})") from None
+    if not events:
+        detail = f" ({bad} malformed lines)" if bad else ""
+        raise BadInput(f"{events_path}: no events{detail}")
+    spec = _read_json(run_dir / CONFIG)
+    if not isinstance(spec, dict):
+        raise BadInput(f"{run_dir / CONFIG}: not a JSON object")
+    summary: dict[str, Any] | None = None
+    if (run_dir / SUMMARY).exists():
+        loaded = _read_json(run_dir / SUMMARY)
+        if not isinstance(loaded, dict):
+            raise BadInput(f"{run_dir / SUMMARY}: not a JSON object")
+        summary = loaded
+    return RunData(run_dir, spec, events, summary, bad)
+
+
+# ------------------------------------------------------------------------ series
+def evaluations(events: Sequence[Event]) -> list[Event]:
+    """The evaluation events, in order: element ``i`` is evaluation number ``i + 1``."""
+    return [e for e in events if e.get("type") == "evaluation"]
+
+
+def is_pareto(events: Sequence[Event]) -> bool:
+    """A Pareto-GA run logs a fitness vector per evaluation (crowding logs a scalar)."""
+    return any(isinstance(e.get("fitness"), list) for e in evaluations(events))
+
+
+def is_stopped(event: Event) -> bool:
+    return event.get("stopped_env") is not None or event.get("stopped_reason") is not None
+
+
+def product_fitness(fitness: Sequence[float] | None) -> float | None:
+    """The scalar fitness of a fitness vector: the product of its objective values."""
+    if fitness is None:
+        return None
+    return math.prod(float(x) for x in fitness)
+
+
+def scalar_fitness(evals: Sequence[Event]) -> list[float | None]:
+    """Product fitness per evaluation; None for stopped evaluations (their fitness is a bound)
+    and for re-evaluations (their logged fitness is still the one over the old training set)."""
+    out: list[float | None] = []
+    for e in evals:
+        if is_stopped(e) or e.get("kind") == "reeval":
+            out.append(None)
+        else:
+            out.append(product_fitness(e.get("fitness")))
+    return out
+
+
+def running_mean(values: Sequence[float | None], window: int) -> np.ndarray:
+    """Mean of the known values among the last ``window`` entries up to each index (NaN if none)."""
+    if window < 1:
+        raise ValueError("window must be at least 1")
+    known = np.array([v is not None for v in values], dtype=bool)
+    vals = np.array([0.0 if v is None else float(v) for v in values], dtype=float)
+    sums = np.concatenate(([0.0], np.cumsum(vals)))
+    counts = np.concatenate(([0], np.cumsum(known)))
+    hi = np.arange(1, len(values) + 1)
+    lo = np.maximum(hi - window, 0)
+    n = counts[hi] - counts[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, (sums[hi] - sums[lo]) / np.maximum(n, 1), np.nan)
+
+
+def running_best_by_epoch(values: Sequence[float | None], epochs: Sequence[Any]) -> np.ndarray:
+    """Best known value so far within the current epoch (resets when the epoch changes)."""
+    out = np.full(len(values), np.nan)
+    best = math.nan
+    current: Any = object()
+    for i, (v, epoch) in enumerate(zip(values, epochs, strict=True)):
+        if epoch != current:
+            current, best = epoch, math.nan
+        if v is not None and (math.isnan(best) or v > best):
+            best = v
+        out[i] = best
+    return out
+
+
+def shaping_indices(events: Sequence[Event]) -> list[int]:
+    """For each shaping event, the number of evaluation events before it in the stream."""
+    out, n = [], 0
+    for e in events:
+        if e.get("type") == "evaluation":
+            n += 1
+        elif e.get("type") == "shaping":
+            out.append(n)
+    return out
+
+
+def front_sizes(evals: Sequence[Event]) -> list[float]:
+    return [float(e["front_size"]) if "front_size" in e else math.nan for e in evals]
+
+
+def training_set_sizes(evals: Sequence[Event]) -> list[float]:
+    return [float(e["training_set_size"]) if "training_set_size" in e else math.nan for e in evals]
+
+
+def _genome_evaluation(event: Event) -> bool:
+    return event.get("kind") in ("init", "child")
+
+
+def envs_started(evals: Sequence[Event]) -> list[float | None]:
+    """Environments started per init/child evaluation (entries of ``steps``); None otherwise."""
+    return [
+        float(len(e["steps"]))
+        if _genome_evaluation(e) and isinstance(e.get("steps"), dict)
+        else None
+        for e in evals
+    ]
+
+
+def steps_per_genome(evals: Sequence[Event]) -> list[float | None]:
+    """Steps simulated per init/child evaluation (sum of ``steps``); None otherwise."""
+    return [
+        float(sum(e["steps"].values()))
+        if _genome_evaluation(e) and isinstance(e.get("steps"), dict)
+        else None
+        for e in evals
+    ]
+
+
+@dataclass(frozen=True)
+class Fig3Series:
+    x: np.ndarray  # evaluations so far: 1, 2, ..., n
+    best: np.ndarray
+    mean: np.ndarray
+    front_size: np.ndarray
+    envs: np.ndarray
+    training_set_size: np.ndarray
+    steps: np.ndarray
+    shaping: list[int]
+
+
+def fig3_series(events: Sequence[Event], population: int) -> Fig3Series:
+    evals = evaluations(events)
+    fit = scalar_fitness(evals)
+    return Fig3Series(
+        x=np.arange(1, len(evals) + 1),
+        best=running_best_by_epoch(fit, [e.get("epoch") for e in evals]),
+        mean=running_mean(fit, population),
+        front_size=np.array(front_sizes(evals)),
+        envs=running_mean(envs_started(evals), population),
+        training_set_size=np.array(training_set_sizes(evals)),
+        steps=running_mean(steps_per_genome(evals), population),
+        shaping=shaping_indices(events),
+    )
+
+
+def generation_series(events: Sequence[Event]) -> dict[str, np.ndarray]:
+    """Per generation event: generation, best/mean error, cumulative steps and CPU seconds."""
+    gens = [e for e in events if e.get("type") == "generation"]
+    keys = ("generation", "best_error", "mean_error", "steps", "cpu_s")
+    return {k: np.array([float(g.get(k, math.nan)) for g in gens]) for k in keys}
+
+
+# ---------------------------------------------------------------------- summary
+def _fmt_float(value: Any, digits: int = 3) -> str:
+    try:
+        return f"{float(value):.{digits}f}"
+    except (TypeError, ValueError):
+        return str(value)
+
+
+def saved_percent(steps: float, baseline: float) -> float | None:
+    """Percent of the baseline's steps saved (None when the baseline is zero)."""
+    if not baseline:
+        return None
+    return 100.0 * (baseline - steps) / baseline
+
+
+def _steps_simulated_from_events(evals: Sequence[Event]) -> int:
+    for e in reversed(evals):
+        if "steps_simulated" in e:
+            return int(e["steps_simulated"])
+    total = 0
+    for e in evals:
+        steps = e.get("steps")
+        total += int(sum(steps.values())) if isinstance(steps, dict) else int(steps or 0)
+    return total
+
+
+def conquered_from_events(events: Sequence[Event]) -> list[Event]:
+    """Shaping events (Pareto GA) or generation events (crowding), as summary.json lists them."""
+    kind = "shaping" if any(e.get("type") == "shaping" for e in events) else "generation"
+    return [{k: v for k, v in e.items() if k != "type"} for e in events if e.get("type") == kind]
+
+
+def _known(run: RunData, key: str) -> Any:
+    """A field of summary.json, else of config.json (top level, then its config), else "?"."""
+    if run.summary is not None and key in run.summary:
+        return run.summary[key]
+    if key in run.spec:
+        return run.spec[key]
+    return run.spec.get("config", {}).get(key, "?")
+
+
+def _pct(steps: float, baseline: float) -> str:
+    pct = saved_percent(steps, baseline)
+    return "n/a" if pct is None else f"{pct:.1f}%"
+
+
+def _variant_lines(variants: dict[str, Any] | None, steps: int, note: str) -> list[str]:
+    if not variants:
+        return ["steps by variant: not available"]
+    base = float(variants.get(BASELINE, 0))
+    names = [v for v in VARIANT_ORDER if v in variants]
+    names += sorted(set(variants) - set(VARIANT_ORDER))
+    lines = [f"steps by variant, saved relative to {BASELINE}{note}:"]
+    lines += [f"  {n}: {int(variants[n])} steps, saved {_pct(variants[n], base)}" for n in names]
+    lines.append(f"  this run: {steps} steps, saved {_pct(steps, base)}")
+    return lines
+
+
+def _conquered_lines(conquered: Sequence[Event]) -> list[str]:
+    label = "generations" if conquered and "generation" in conquered[0] else "conquered"
+    lines = [f"{label} ({len(conquered)}):"]
+    for c in conquered:
+        where = f"generation {c['generation']}, " if "generation" in c else ""
+        lines.append(
+            f"  k={c.get('k', '?')}: {where}at {c.get('evaluations', '?')} evaluations, "
+            f"{c.get('steps', '?')} steps, {_fmt_float(c.get('cpu_s'))} cpu_s"
+        )
+    return lines
+
+
+def summary_text(run: RunData) -> str:
+    """The human-readable summary: from summary.json, or from the events when it is missing."""
+    s = run.summary or {}
+    evals = evaluations(run.events)
+    lines = [f"run: {run.run_dir}"]
+    if run.summary is None:
+        lines.append("source: events.jsonl only (no summary.json: the run was interrupted?)")
+    lines.append(
+        f"task: {_known(run, 'task')}  preset: {_known(run, 'preset')}"
+        f"  seed: {_known(run, 'seed')}  stopping: {_known(run, 'stopping')}"
+    )
+    if run.summary is not None:
+        lines.append(f"success: {s.get('success')}  stop_reason: {s.get('stop_reason') or '-'}")
+    else:
+        budget = [e.get("reason") for e in run.events if e.get("type") == "budget"]
+        reason = budget[-1] if budget else "unknown (interrupted?)"
+        lines.append(f"success: unknown  stop_reason: {reason}")
+    n_eval = int(s.get("evaluations", len(evals)))
+    n_stop = int(s.get("stopped_evaluations", sum(is_stopped(e) for e in evals)))
+    share = f" ({100.0 * n_stop / n_eval:.1f}%)" if n_eval else ""
+    lines.append(f"evaluations: {n_eval}  stopped evaluations: {n_stop}{share}")
+    steps = int(s.get("steps_simulated", _steps_simulated_from_events(evals)))
+    lines.append(f"steps simulated: {steps}")
+
+    if run.summary is not None:
+        conquered = list(s.get("conquered") or [])
+    else:
+        conquered = conquered_from_events(run.events)
+    variants, note = s.get("steps_by_variant"), ""
+    if not variants:
+        partial = [c for c in conquered if isinstance(c.get("steps_by_variant"), dict)]
+        if partial:
+            variants = partial[-1]["steps_by_variant"]
+            note = f" (as of evaluation {partial[-1].get('evaluations', '?')})"
+    lines += _variant_lines(variants, steps, note)
+    lines += _conquered_lines(conquered)
+    lines.append(f"front_history_sha256: {s.get('front_history_sha256', 'not available')}")
+    lines.append(f"malformed event lines skipped: {run.malformed_lines}")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------- figures
+def _new_figure(height: float) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def draw_fig3(series: Fig3Series, title: str) -> Any:
+    fig = _new_figure(10.0)
+    axes = fig.subplots(4, 1, sharex=True)
+    a, b, c, d = axes
+    a.plot(series.x, series.best, label="best (this epoch)")
+    a.plot(series.x, series.mean, label="mean (window)")
+    a.set_ylabel("fitness\n(product)")
+    a.legend(loc="best", fontsize="small")
+    b.plot(series.x, series.front_size, color="tab:green")
+    b.set_ylabel("front size")
+    c.plot(series.x, series.envs, label="envs started (window mean)")
+    c.plot(series.x, series.training_set_size, "--", label="training-set size")
+    c.set_ylabel("environments\nper genome")
+    c.legend(loc="best", fontsize="small")
+    d.plot(series.x, series.steps, color="tab:purple")
+    d.set_ylabel("steps\nper genome")
+    d.set_xlabel("evaluations")
+    for ax, letter in zip(axes, "abcd", strict=True):
+        ax.set_title(f"({letter})", loc="left", fontsize="small")
+        for i, x in enumerate(series.shaping):
+            ax.axvline(
+                x, color="grey", linestyle="--", linewidth=0.8, label="shaping" if i == 0 else None
+            )
+    fig.suptitle(title)
+    return fig
+
+
+def draw_symreg(gens: dict[str, np.ndarray], title: str) -> Any:
+    from matplotlib.ticker import MaxNLocator
+
+    fig = _new_figure(6.0)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    g = gens["generation"]
+    top.plot(g, gens["best_error"], "o-", label="best error")
+    top.plot(g, gens["mean_error"], "s-", label="mean error")
+    errors = np.concatenate((gens["best_error"], gens["mean_error"]))
+    if np.any(errors[np.isfinite(errors)] > 0):
+        top.set_yscale("log")
+    top.set_ylabel("error")
+    top.legend(loc="best", fontsize="small")
+    bottom.plot(g, gens["steps"], "o-", color="tab:blue", label="steps")
+    bottom.set_ylabel("cumulative steps", color="tab:blue")
+    twin = bottom.twinx()
+    twin.plot(g, gens["cpu_s"], "s--", color="tab:red", label="CPU s")
+    twin.set_ylabel("cumulative CPU s", color="tab:red")
+    bottom.set_xlabel("generation")
+    bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
+    fig.suptitle(title)
+    return fig
+
+
+def _title(run: RunData) -> str:
+    task, preset, seed = _known(run, "task"), _known(run, "preset"), _known(run, "seed")
+    return f"{task} ({preset}, seed {seed}, {_known(run, 'stopping')})"
+
+
+def _save(fig: Any, out_dir: Path, stem: str) -> list[Path]:
+    paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.svg"]
+    for path in paths:
+        fig.savefig(path, dpi=120)
+    return paths
+
+
+def write_report(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
+    """Write the figures and ``summary.txt`` of a run directory; return the paths written.
+
+    ``out_dir`` defaults to ``run_dir / "report"``. Raises BadInput when the run directory,
+    its ``events.jsonl`` or ``config.json`` is missing or unusable.
+    """
+    run = load_run(Path(run_dir))
+    out = Path(out_dir) if out_dir is not None else run.run_dir / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    if is_pareto(run.events):
+        series = fig3_series(run.events, run.population)
+        written += _save(draw_fig3(series, _title(run)), out, "fig3")
+    gens = generation_series(run.events)
+    if len(gens["generation"]):
+        written += _save(draw_symreg(gens, _title(run)), out, "symreg")
+    text = out / "summary.txt"
+    text.write_text(summary_text(run), encoding="utf-8")
+    written.append(text)
+    return written

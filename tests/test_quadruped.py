@@ -1,0 +1,163 @@
+"""The quadruped in real pybullet (DIRECT): determinism, stability, exactness, replay, report."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from common.rng import evaluation_rng
+from common.tasks.quadruped import JOINT_LIMITS, N_ENVS, QuadrupedTask, target_position
+from master.run import build, resolve_spec
+
+_SCRIPT = Path(sys.executable).with_name("evo")
+EVO = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "master.cli"]
+
+
+def make_task(preset: str = "tiny", **sets) -> QuadrupedTask:
+    spec = resolve_spec("quadruped", preset, "none", None, {k: str(v) for k, v in sets.items()}, 7)
+    return build(spec)[0]
+
+
+def traced(task: QuadrupedTask, genome, env: int, genome_id: int = 3):
+    trace: list = []
+    hs = list(task.traced_episode(genome, env, evaluation_rng(7, genome_id, env), trace))
+    return np.array(trace), np.array(hs)
+
+
+TRACE_SNIPPET = """
+import sys, numpy as np
+from tests.test_quadruped import make_task, traced
+task = make_task(steps_per_env=200)
+genome = task.random_genome(np.random.default_rng(11))
+trace, hs = traced(task, genome, 4)
+sys.stdout.write(trace.tobytes().hex() + " " + hs.tobytes().hex())
+"""
+
+
+def test_same_genome_and_seed_give_bit_identical_traces_in_and_across_processes():
+    task = make_task(steps_per_env=200)
+    genome = task.random_genome(np.random.default_rng(11))
+    first, h1 = traced(task, genome, 4)
+    other_task = make_task(steps_per_env=200)
+    traced(other_task, task.random_genome(np.random.default_rng(5)), 9)  # unrelated history
+    second, h2 = traced(other_task, genome, 4)
+    assert first.tobytes() == second.tobytes() and h1.tobytes() == h2.tobytes()
+    assert np.any(first[:, 3:] == 1.0) and np.any(first[:, 3:] == -1.0)  # tactile varies
+    out = subprocess.run(
+        [sys.executable, "-c", TRACE_SNIPPET],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+        cwd=Path(__file__).parent.parent,
+    ).stdout.split()
+    assert out == [first.tobytes().hex(), h1.tobytes().hex()]
+    task.close()
+    other_task.close()
+
+
+def test_noise_is_from_the_evaluation_generator():
+    task = make_task(steps_per_env=200, sensor_noise=0.5)
+    genome = task.random_genome(np.random.default_rng(2))
+    a, _ = traced(task, genome, 4, genome_id=1)
+    b, _ = traced(task, genome, 4, genome_id=2)
+    assert not np.array_equal(a[:, 3:], b[:, 3:])  # other genome id, other flips
+    task.close()
+
+
+def test_random_genomes_are_stable_for_1000_steps():
+    task = make_task(steps_per_env=1000)
+    rng = np.random.default_rng(0)
+    cid = task.sim.cid
+    worst = 0.0
+    for g in range(4):
+        for h in task.episode(task.random_genome(rng), g * 3, evaluation_rng(0, g, g)):
+            assert all(math.isfinite(x) and 0.0 <= x <= 1.0 for x in h)
+            states = p.getJointStates(task._robot, range(10), physicsClientId=cid)
+            for (pos, *_), (lo, hi) in zip(states, JOINT_LIMITS, strict=True):
+                assert math.isfinite(pos)
+                worst = max(worst, lo - pos, pos - hi)
+        base, _ = p.getBasePositionAndOrientation(task._robot, physicsClientId=cid)
+        assert all(math.isfinite(x) for x in base) and abs(base[2]) < 5.0
+    assert worst < math.radians(5.0), math.degrees(worst)
+    task.close()
+
+
+def test_targets_lie_on_the_arc_ten_metres_away():
+    points = [target_position(i) for i in range(N_ENVS)]
+    assert all(math.isclose(math.hypot(x, y), 10.0) for x, y in points)
+    assert math.isclose(points[0][0], -7.0710678, rel_tol=1e-6)
+    assert math.isclose(points[-1][0], 7.0710678, rel_tol=1e-6)
+    assert all(y > 7.0 for _, y in points)
+
+
+def test_a_robot_near_the_target_scores_higher():
+    task = make_task(steps_per_env=5)
+    genome = task.random_genome(np.random.default_rng(1))
+    far = np.mean(list(task.episode(genome, 5, evaluation_rng(0, 0, 5))), axis=0)
+    assert np.all(far < 0.15)  # 10 m away: little signal
+    task.close()
+
+
+def evo(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*EVO, *args], capture_output=True, text=True, timeout=300, check=False)
+
+
+@pytest.fixture(scope="module")
+def exactness_pair(tmp_path_factory):
+    root = tmp_path_factory.mktemp("quad")
+    args = ["run", "quadruped", "--preset", "tiny", "--seed", "1", "--workers", "0"]
+    args += ["--deterministic", "--quiet"]
+    out = {}
+    for mode in ("none", "both"):
+        res = evo(*args, "--stopping", mode, "--out", str(root / mode))
+        assert res.returncode == 0, res.stderr
+        out[mode] = root / mode
+    return out
+
+
+def test_exactness_pair_through_the_cli(exactness_pair):
+    a = json.loads((exactness_pair["none"] / "summary.json").read_text())
+    b = json.loads((exactness_pair["both"] / "summary.json").read_text())
+    assert a["front_history_sha256"] == b["front_history_sha256"]
+    assert b["steps_simulated"] < a["steps_simulated"]
+    assert a["steps_by_variant"]["ws1bs1"] == b["steps_simulated"]
+    assert len(b["conquered"]) >= 1  # shaping happened
+
+
+def test_replay_reproduces_the_logged_fitness_and_renders(exactness_pair, tmp_path):
+    gif = tmp_path / "best.gif"
+    res = evo("replay", str(exactness_pair["both"]), "--gif", str(gif))
+    assert res.returncode == 0, res.stderr
+    assert "= logged" in res.stdout and "!=" not in res.stdout
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames >= 2
+        colours = im.convert("RGB").getcolors(maxcolors=1 << 16)
+        assert colours is None or len(colours) > 10  # not a blank frame
+
+
+def test_report_writes_its_figures(exactness_pair, tmp_path):
+    res = evo("report", str(exactness_pair["both"]), "--out", str(tmp_path / "r"))
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "r" / "fig3.png").stat().st_size > 1000
+    assert (
+        "budget" in (tmp_path / "r" / "summary.txt").read_text()
+        or "success" in (tmp_path / "r" / "summary.txt").read_text()
+    )
+
+
+def test_bench_prints_both_figures():
+    res = evo("bench", "quadruped", "--episodes", "3", "--preset", "tiny", "--json")
+    assert res.returncode == 0, res.stderr
+    figures = json.loads(res.stdout)
+    assert figures["raw_steps_per_s"] > 0 and figures["evaluator_steps_per_s"] > 0

@@ -1,0 +1,268 @@
+"""Run reports: figures and summary.txt from real run directories, and the series behind them."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.errors import BadInput
+from master.report import (
+    envs_started,
+    evaluations,
+    fig3_series,
+    generation_series,
+    is_pareto,
+    parse_event_lines,
+    product_fitness,
+    running_best_by_epoch,
+    running_mean,
+    saved_percent,
+    scalar_fitness,
+    shaping_indices,
+    steps_per_genome,
+    write_report,
+)
+from master.run import resolve_spec, run_serial
+
+SYNTHETIC = "synthetic:SyntheticTask"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def make_run(out: Path, task: str, sets: dict[str, str]) -> dict:
+    spec = resolve_spec(task, "tiny", "both", None, sets, seed=3)
+    return run_serial(spec, out, show_progress=False)
+
+
+@pytest.fixture(scope="module")
+def pareto_run(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("pareto") / "run"
+    return out, make_run(out, SYNTHETIC, {"budget.evaluations": "200"})
+
+
+@pytest.fixture(scope="module")
+def symreg_run(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("symreg") / "run"
+    return out, make_run(out, "symreg", {"generations": "3"})
+
+
+def assert_images(paths: list[Path], stem: str) -> None:
+    png = next(p for p in paths if p.name == f"{stem}.png")
+    svg = next(p for p in paths if p.name == f"{stem}.svg")
+    data = png.read_bytes()
+    assert len(data) > 1000 and data.startswith(PNG_MAGIC)
+    text = svg.read_text(encoding="utf-8")
+    assert text.lstrip().startswith("<?xml") and "<svg" in text and text.rstrip().endswith("</svg>")
+
+
+# -------------------------------------------------------------- real run directories
+def test_pareto_run_gets_fig3_and_summary(pareto_run):
+    run_dir, summary = pareto_run
+    paths = write_report(run_dir)
+    assert [p.name for p in paths] == ["fig3.png", "fig3.svg", "summary.txt"]
+    assert all(p.parent == run_dir / "report" and p.stat().st_size > 0 for p in paths)
+    assert_images(paths, "fig3")
+    text = (run_dir / "report" / "summary.txt").read_text(encoding="utf-8")
+    assert f"stop_reason: {summary['stop_reason']}" in text
+    assert f"evaluations: {summary['evaluations']} " in text
+    assert f"stopped evaluations: {summary['stopped_evaluations']}" in text
+    assert summary["front_history_sha256"] in text
+    assert "stopping: both" in text and "seed: 3" in text
+    for entry in summary["conquered"]:
+        assert (
+            f"k={entry['k']}: at {entry['evaluations']} evaluations, {entry['steps']} steps" in text
+        )
+    base = summary["steps_by_variant"]["ws0bs0"]
+    ws1bs1 = summary["steps_by_variant"]["ws1bs1"]
+    assert f"ws1bs1: {ws1bs1} steps, saved {100 * (base - ws1bs1) / base:.1f}%" in text
+    assert "malformed event lines skipped: 0" in text
+
+
+def test_pareto_series_agree_with_the_summary(pareto_run):
+    run_dir, summary = pareto_run
+    events, bad = parse_event_lines((run_dir / "events.jsonl").read_text().splitlines())
+    assert bad == 0 and is_pareto(events)
+    series = fig3_series(events, population=12)
+    assert len(series.x) == summary["evaluations"] == len(evaluations(events))
+    # a shaping event is logged right after the evaluation that conquered the training set
+    assert series.shaping == [c["evaluations"] for c in summary["conquered"]]
+    started = [n for n in envs_started(evaluations(events)) if n is not None]
+    assert started and max(started) <= len(summary["training_set"])
+    assert np.all(series.envs[np.isfinite(series.envs)] <= series.training_set_size + 1e-12)
+
+
+def test_symreg_run_gets_its_figure(symreg_run, tmp_path):
+    run_dir, summary = symreg_run
+    out = tmp_path / "elsewhere"
+    paths = write_report(run_dir, out)
+    assert [p.name for p in paths] == ["symreg.png", "symreg.svg", "summary.txt"]
+    assert all(p.parent == out for p in paths)
+    assert_images(paths, "symreg")
+    text = (out / "summary.txt").read_text(encoding="utf-8")
+    assert "stop_reason: generations" in text
+    assert f"evaluations: {summary['evaluations']} " in text
+    assert "generations (3):" in text
+    assert not (run_dir / "report").exists()
+
+
+def test_interrupted_run_is_reported_from_events_and_bad_lines_are_counted(tmp_path):
+    run_dir = tmp_path / "run"
+    summary = make_run(run_dir, SYNTHETIC, {"budget.evaluations": "20"})
+    assert summary["stop_reason"] == "budget.evaluations"
+    (run_dir / "summary.json").unlink()
+    lines = (run_dir / "events.jsonl").read_text().splitlines()
+    lines.insert(3, "{not json")
+    lines.append('{"type": "evaluation", "job_id": 9')  # a torn last line
+    (run_dir / "events.jsonl").write_text("\n".join(lines) + "\n")
+    paths = write_report(run_dir)
+    assert_images(paths, "fig3")
+    text = (run_dir / "report" / "summary.txt").read_text(encoding="utf-8")
+    assert "no summary.json" in text
+    assert "stop_reason: budget.evaluations" in text
+    assert f"evaluations: {summary['evaluations']} " in text
+    assert f"steps simulated: {summary['steps_simulated']}" in text
+    assert "malformed event lines skipped: 2" in text
+
+
+# ----------------------------------------------------------------------- bad input
+def test_missing_run_dir_raises_bad_input(tmp_path):
+    with pytest.raises(BadInput, match="does not exist") as info:
+        write_report(tmp_path / "nope")
+    assert "nope" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_missing_or_empty_events_raise_bad_input(tmp_path):
+    (tmp_path / "config.json").write_text("{}")
+    with pytest.raises(BadInput, match=r"events\.jsonl: no such file"):
+        write_report(tmp_path)
+    (tmp_path / "events.jsonl").write_text("")
+    with pytest.raises(BadInput, match=r"events\.jsonl: no events"):
+        write_report(tmp_path)
+    (tmp_path / "events.jsonl").write_text("garbage\n")
+    with pytest.raises(BadInput, match=r"events\.jsonl: no events \(1 malformed"):
+        write_report(tmp_path)
+
+
+def test_missing_config_raises_bad_input(pareto_run, tmp_path):
+    run_dir = tmp_path / "copy"
+    shutil.copytree(pareto_run[0], run_dir)
+    (run_dir / "config.json").unlink()
+    with pytest.raises(BadInput, match=r"config\.json: no such file"):
+        write_report(run_dir)
+
+
+def test_parse_event_lines_skips_and_counts_malformed_lines():
+    lines = ['{"type": "a"}', "not json", "", "   ", "[1, 2]", '{"x": 1}', '{"type": "b"}', "{"]
+    events, bad = parse_event_lines(lines)
+    assert [e["type"] for e in events] == ["a", "b"]
+    assert bad == 4
+
+
+# ------------------------------------------------------------------ pure extraction
+def ev(kind: str, fitness, steps: dict[str, int], epoch: int, tss: int, front: int, **kw) -> dict:
+    return {
+        "type": "evaluation",
+        "kind": kind,
+        "fitness": fitness,
+        "steps": steps,
+        "epoch": epoch,
+        "training_set_size": tss,
+        "front_size": front,
+        "stopped_env": kw.get("stopped_env"),
+        "stopped_reason": kw.get("stopped_reason"),
+    }
+
+
+EVENTS = [
+    {"type": "start", "training_set": [0]},
+    ev("init", [0.5, 0.4], {"0": 6}, 0, 1, 1),
+    ev("init", [0.9, 0.9], {"0": 3}, 0, 1, 1, stopped_env=0, stopped_reason="within"),
+    ev("child", [0.5, 0.8], {"0": 6}, 0, 1, 2),
+    {"type": "shaping", "k": 1, "evaluations": 3},
+    {"type": "new_environment", "epoch": 1, "env": 1, "k": 2},
+    ev("reeval", [0.5, 0.8], {"1": 6}, 1, 2, 2),
+    ev("child", [0.25, 0.5], {"1": 6, "0": 2}, 1, 2, 1),
+    {"type": "budget", "reason": "budget.evaluations"},
+]
+
+
+def test_product_fitness_and_scalar_series():
+    assert product_fitness([0.5, 0.4, 0.5]) == pytest.approx(0.1)
+    assert product_fitness(None) is None
+    evals = evaluations(EVENTS)
+    assert len(evals) == 5 and is_pareto(EVENTS)
+    # stopped evaluations carry a bound, re-evaluations the old set's fitness: both left out
+    assert scalar_fitness(evals) == pytest.approx([0.2, None, 0.4, None, 0.125])
+
+
+def test_running_mean_ignores_unknown_values_within_the_window():
+    values = [0.2, None, 0.4, None, 0.125]
+    assert running_mean(values, 1) == pytest.approx(
+        [0.2, math.nan, 0.4, math.nan, 0.125], nan_ok=True
+    )
+    assert running_mean(values, 2) == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.125])
+    assert running_mean(values, 3) == pytest.approx([0.2, 0.2, 0.3, 0.4, 0.2625])
+    assert running_mean(values, 100) == pytest.approx([0.2, 0.2, 0.3, 0.3, 0.725 / 3])
+    assert running_mean([None, None], 2) == pytest.approx([math.nan, math.nan], nan_ok=True)
+    assert len(running_mean([], 3)) == 0
+    with pytest.raises(ValueError):
+        running_mean([1.0], 0)
+
+
+def test_best_resets_with_the_epoch():
+    best = running_best_by_epoch([0.2, None, 0.4, None, 0.125, 0.1], [0, 0, 0, 1, 1, 1])
+    assert best == pytest.approx([0.2, 0.2, 0.4, math.nan, 0.125, 0.125], nan_ok=True)
+
+
+def test_shaping_indices_count_evaluations_before_each_shaping_event():
+    assert shaping_indices(EVENTS) == [3]
+    assert shaping_indices([{"type": "shaping"}, *EVENTS, {"type": "shaping"}]) == [0, 3, 5]
+
+
+def test_environments_and_steps_per_genome():
+    evals = evaluations(EVENTS)
+    assert envs_started(evals) == [1.0, 1.0, 1.0, None, 2.0]
+    assert steps_per_genome(evals) == [6.0, 3.0, 6.0, None, 8.0]
+    s = fig3_series(EVENTS, population=2)
+    assert list(s.x) == [1, 2, 3, 4, 5]
+    assert s.mean == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.125])
+    assert s.best == pytest.approx([0.2, 0.2, 0.4, math.nan, 0.125], nan_ok=True)
+    assert list(s.front_size) == [1, 1, 2, 2, 1]
+    assert list(s.training_set_size) == [1, 1, 1, 2, 2]
+    assert s.envs == pytest.approx([1.0, 1.0, 1.0, 1.0, 2.0])
+    assert s.steps == pytest.approx([6.0, 4.5, 4.5, 6.0, 8.0])
+    assert s.shaping == [3]
+
+
+def test_generation_series_and_saved_percent():
+    events = [
+        {"type": "evaluation", "kind": "member", "fitness": -0.5, "steps": 8},
+        {"type": "generation", "generation": 1, "steps": 60, "cpu_s": 0.5, "best_error": 0.1,
+         "mean_error": 2.0},
+        {"type": "generation", "generation": 2, "steps": 110, "cpu_s": 0.9, "best_error": 0.05,
+         "mean_error": 1.5},
+    ]  # fmt: skip
+    assert not is_pareto(events)
+    g = generation_series(events)
+    assert list(g["generation"]) == [1, 2]
+    assert list(g["steps"]) == [60, 110]
+    assert list(g["best_error"]) == [0.1, 0.05]
+    assert saved_percent(75, 100) == pytest.approx(25.0)
+    assert saved_percent(5, 0) is None
+
+
+def test_report_of_handcrafted_events_without_summary(tmp_path):
+    (tmp_path / "config.json").write_text(
+        json.dumps({"task": "t", "preset": "p", "stopping": "both", "config": {"population": 2}})
+    )
+    (tmp_path / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in EVENTS))
+    paths = write_report(tmp_path)
+    assert [p.name for p in paths] == ["fig3.png", "fig3.svg", "summary.txt"]
+    text = paths[-1].read_text(encoding="utf-8")
+    assert "stop_reason: budget.evaluations" in text
+    assert "evaluations: 5  stopped evaluations: 1 (20.0%)" in text
+    assert "k=1: at 3 evaluations" in text

@@ -1,0 +1,71 @@
+"""``evo bench TASK``: the evaluator's per-step cost against raw physics stepping.
+
+Raw: the task's world built once per episode, fixed motor targets, then ``steps_per_env``
+control steps of bare ``stepSimulation`` (the same substeps and solver settings). Evaluator:
+:func:`worker.evaluator.evaluate` on the same number of steps with everything a real job does
+per step — sensors, CTRNN, motors, bound update and the dominance check against a front of
+realistic size whose members never dominate (so no evaluation is cut short). Both exclude the
+per-episode world rebuild from neither: each episode is rebuilt in both loops.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+from common.jobs import Job, Stopping
+from common.rng import master_rng
+from common.task import Task
+
+
+def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
+    """Bare stepping of the task's robot with fixed motor targets."""
+    total, elapsed = 0, 0.0
+    for _ in range(episodes):
+        robot, _ = task.build(env_id)
+        cid = task.sim.cid
+        joints = list(range(p.getNumJoints(robot, physicsClientId=cid)))
+        p.setJointMotorControlArray(
+            robot,
+            joints,
+            p.POSITION_CONTROL,
+            targetPositions=[0.1] * len(joints),
+            forces=[task.body.motor_force] * len(joints),
+            physicsClientId=cid,
+        )
+        t0 = time.perf_counter()
+        for _ in range(task.steps_per_env):
+            p.stepSimulation(physicsClientId=cid)
+        elapsed += time.perf_counter() - t0
+        total += task.steps_per_env
+    return total / elapsed
+
+
+def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> float:
+    """The evaluator's full per-step loop, one environment per job."""
+    from worker.evaluator import evaluate
+
+    rng = master_rng(0)
+    n_obj = len(task.objectives)
+    # a realistic front: members spread below the reachable maximum, never dominating u
+    bar = rng.uniform(0.0, 0.3, size=(front_size, n_obj))
+    total, elapsed = 0, 0.0
+    for i in range(episodes):
+        job = Job(i, i, task.random_genome(rng), 0, 0, (0,), (0,), bar=bar)
+        result = evaluate(task, job, 0, Stopping.parse("both"))
+        total += result.steps_simulated
+        elapsed += result.wall_s
+    return total / elapsed
+
+
+def bench(task: Task, episodes: int = 10) -> dict[str, float]:
+    # interleave to share the machine's noise between the two measurements
+    raw, full = [], []
+    for _ in range(3):
+        raw.append(raw_steps_per_s(task, max(1, episodes // 3)))
+        full.append(evaluator_steps_per_s(task, max(1, episodes // 3)))
+    r, f = float(np.median(raw)), float(np.median(full))
+    return {"raw_steps_per_s": r, "evaluator_steps_per_s": f, "cost_ratio": r / f}
