@@ -102,6 +102,7 @@ COMMON_FIELDS: dict[str, Field] = {
     "budget.wall_s": Field(float, 0.0, 0.0, None, "stop after this many wall seconds (0: none)"),
     "budget.cpu_s": Field(float, 108_000.0, 0.0, None, "master CPU seconds (paper: 30 h)"),
     "checkpoint_s": Field(float, 60.0, 0.1, None, "checkpoint interval in seconds"),
+    "lease_s": Field(float, 10.0, 0.1, None, "requeue a job after this long without heartbeat"),
 }
 
 

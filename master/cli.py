@@ -8,11 +8,7 @@ from typing import Annotated
 
 import typer
 
-try:  # typer < 0.20 depends on click; later releases vendor it
-    from click.exceptions import ClickException as _CliError
-except ImportError:  # pragma: no cover - depends on the installed typer
-    from typer import TyperException as _CliError
-
+from common.cli import run_typer_app
 from common.config import parse_assignments
 from common.errors import BadInput
 
@@ -28,10 +24,6 @@ app = typer.Typer(
 @app.callback()
 def _root() -> None:
     """Evolution with provably safe early stopping (Bongard 2011)."""
-
-
-EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
 
 
 @app.command()
@@ -55,18 +47,92 @@ def run(
     spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)
     out_dir = out or default_out_dir(spec)
     if workers > 0 and not deterministic:
-        print(
-            f"note: distributed workers are not available yet; running {task} serially "
-            "in-process (as --workers 0)",
-            file=sys.stderr,
-        )
-    result = run_serial(spec, out_dir, show_progress=not quiet)
+        from master.embedded import run_embedded
+
+        result = run_embedded(spec, out_dir, workers, show_progress=not quiet)
+    else:
+        result = run_serial(spec, out_dir, show_progress=not quiet)
+    _print_result(out_dir, result)
+
+
+def _print_result(out_dir: Path, result: dict) -> None:
     print(
         f"{out_dir}: success={result['success']} ({result['stop_reason']}) "
         f"evaluations={result['evaluations']} steps={result['steps_simulated']} "
         f"(no stopping: {result['steps_by_variant']['ws0bs0']}) "
         f"front_history_sha256={result['front_history_sha256'][:16]}"
     )
+
+
+def master(
+    task: Annotated[str, typer.Argument(help="quadruped, arm, symreg, or module:Class")],
+    run_id: Annotated[str, typer.Option(help="run id: the key space evo/<run-id>/...")],
+    listen: Annotated[
+        list[str] | None, typer.Option(help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+    ] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option(help="endpoint to connect to (a router)")
+    ] = None,
+    zenoh_config: Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")] = None,
+    resume: Annotated[Path | None, typer.Option(help="continue the run in this directory")] = None,
+    seed: Annotated[int | None, typer.Option(help="run seed (overrides config)")] = None,
+    stopping: Annotated[str, typer.Option(help="both, within, between or none")] = "both",
+    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "paper",
+    config: Annotated[Path | None, typer.Option(help="TOML or JSON config file")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")] = None,
+    out: Annotated[Path | None, typer.Option(help="run directory")] = None,
+    mode: Annotated[str, typer.Option(help="zenoh mode: peer or router")] = "peer",
+    lease_ms: Annotated[int | None, typer.Option(help="zenoh link lease (ms)")] = None,
+    quiet: Annotated[bool, typer.Option(help="no progress display")] = False,
+) -> None:
+    """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
+    from common.zsession import Keys, session_config
+    from master.run import default_out_dir, resolve_spec, spec_from_run_dir
+    from master.service import MasterService
+
+    if mode not in ("peer", "router"):
+        raise BadInput(f"--mode {mode!r}: must be peer or router")
+    if not listen and not connect and zenoh_config is None:
+        raise BadInput("give --listen ENDPOINT (or --connect, or --zenoh-config)")
+    if resume is not None:
+        spec = spec_from_run_dir(resume)
+        if spec.task_name != task:
+            raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
+        out_dir = resume
+    else:
+        spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)
+        out_dir = out or default_out_dir(spec)
+    keys = Keys(run_id)
+    zconfig = session_config(mode, listen or [], connect or [], zenoh_config, lease_ms)
+    service = MasterService(
+        spec, out_dir, keys, zconfig, resume=resume is not None, show_progress=not quiet
+    )
+    try:
+        result = service.run()
+    finally:
+        service.close()
+    _print_result(out_dir, result)
+
+
+app.command("master")(master)
+master_app = typer.Typer(
+    add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
+)
+master_app.command()(master)
+
+
+def _register_worker() -> None:
+    from worker.service import worker
+
+    app.command("worker")(worker)
+
+
+_register_worker()
+
+
+def master_main() -> int:
+    """Entry point of ``evo-master``."""
+    return run_typer_app(master_app, "evo-master")
 
 
 @app.command()
@@ -141,28 +207,8 @@ def bench(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: maps bad input to one line and exit code 2, never a traceback."""
-    args = sys.argv[1:] if argv is None else argv
-    if not args:
-        args = ["--help"]
-    try:
-        app(args=args, standalone_mode=False, prog_name="evo")
-    except BadInput as exc:
-        print(f"evo: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except _CliError as exc:
-        message = " ".join(exc.format_message().split())
-        print(f"evo: error: {message}", file=sys.stderr)
-        return exc.exit_code
-    except typer.Exit as exc:
-        return exc.exit_code
-    except typer.Abort:
-        print("evo: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except KeyboardInterrupt:
-        print("evo: interrupted (summary written)", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    return 0
+    """Entry point of ``evo``."""
+    return run_typer_app(app, "evo", argv)
 
 
 if __name__ == "__main__":

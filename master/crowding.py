@@ -22,9 +22,7 @@ may be evaluated in any order or in parallel without changing the outcome.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,7 +33,7 @@ from common.bound import fitness
 from common.jobs import Job, Result
 from common.ordering import recency_order
 from common.tasks.symreg import SymbolicRegressionTask
-from master.bookkeeping import Counters, budget_exhausted
+from master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
 
 
 @dataclass
@@ -53,7 +51,7 @@ class Individual:
         return -math.fsum(v[0] for v in self.values.values())
 
 
-class DeterministicCrowding:
+class DeterministicCrowding(SearchClock):
     def __init__(
         self,
         task: SymbolicRegressionTask,
@@ -88,9 +86,8 @@ class DeterministicCrowding:
         self.stop_reason = ""
         self.conquered: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
-        self._history = hashlib.sha256()
-        self._wall0 = time.perf_counter()
-        self._cpu0 = time.process_time()
+        self._history = HistoryHash()
+        self._start_clocks()
         self.phase = "evaluate"
         for slot, ind in enumerate(self.population):
             self._enqueue("member", slot, ind, tuple(recency_order(self.training_set)), None)
@@ -121,19 +118,9 @@ class DeterministicCrowding:
         self._queue.append((role, index, job))
         self._outstanding += 1
 
-    def wall_s(self) -> float:
-        return time.perf_counter() - self._wall0
-
-    def cpu_s(self) -> float:
-        return time.process_time() - self._cpu0
-
     @property
     def front_history_sha256(self) -> str:
         return self._history.hexdigest()
-
-    def drain_events(self) -> list[dict[str, Any]]:
-        out, self.events = self.events, []
-        return out
 
     # ---------------------------------------------------------------------- ask
     def ask(self) -> Job | None:

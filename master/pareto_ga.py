@@ -19,8 +19,6 @@ Dominated ``full``, ``stopped`` and ``stale`` members form the overwrite pool.
 
 from __future__ import annotations
 
-import hashlib
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,7 +30,7 @@ from common.dominance import Front
 from common.jobs import Job, Result
 from common.ordering import EnvironmentOrder, recency_order
 from common.task import Task
-from master.bookkeeping import Counters, budget_exhausted
+from master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
 
 PENDING, FULL, STOPPED, STALE = "pending", "full", "stopped", "stale"
 
@@ -50,7 +48,7 @@ class Member:
     extras: dict[int, Any] = field(default_factory=dict)
 
 
-class ParetoShapingGA:
+class ParetoShapingGA(SearchClock):
     """The master's search state. Pure apart from the clocks it reads for budgets."""
 
     def __init__(
@@ -71,6 +69,7 @@ class ParetoShapingGA:
         self.epoch = 0
         self.base = 0
         self.front = Front()
+        self.front_version = 0
         self.counters = Counters()
         self.population: list[Member] = []
         self._next_genome_id = 0
@@ -88,9 +87,8 @@ class ParetoShapingGA:
         self.stop_reason = ""
         self.conquered: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
-        self._history = hashlib.sha256()
-        self._wall0 = time.perf_counter()
-        self._cpu0 = time.process_time()
+        self._history = HistoryHash()
+        self._start_clocks()
         self._event("start", training_set=list(self.training_set))
 
     # ------------------------------------------------------------------ helpers
@@ -102,21 +100,15 @@ class ParetoShapingGA:
     def _event(self, event_type: str, /, **data: Any) -> None:
         self.events.append({"type": event_type, **data})
 
-    def drain_events(self) -> list[dict[str, Any]]:
-        out, self.events = self.events, []
-        return out
-
-    def wall_s(self) -> float:
-        return time.perf_counter() - self._wall0
-
-    def cpu_s(self) -> float:
-        return time.process_time() - self._cpu0
-
     @property
     def front_history_sha256(self) -> str:
         return self._history.hexdigest()
 
+    def live_front(self) -> tuple[int, int, int, np.ndarray]:
+        return self.epoch, self.base, self.front_version, self.front_matrix()
+
     def _record_front(self) -> None:
+        self.front_version += 1
         parts = [f"epoch={self.epoch};base={self.base}"]
         for slot in self.front.sorted_keys():
             member = self.population[slot]

@@ -69,6 +69,23 @@ def resolve_spec(
     return RunSpec(task_name, preset, stop, config)
 
 
+def spec_from_run_dir(run_dir: Path) -> RunSpec:
+    """The spec a run directory was started with (its config.json)."""
+    import json
+
+    path = Path(run_dir) / "config.json"
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        load_task_class(stored["task"])
+        return RunSpec(
+            stored["task"], stored["preset"], Stopping.parse(stored["stopping"]), stored["config"]
+        )
+    except FileNotFoundError:
+        raise BadInput(f"{path}: no such file (is this a run directory?)") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise BadInput(f"{path}: unreadable run config ({exc})") from None
+
+
 def build(spec: RunSpec) -> tuple[Task, Search]:
     task = load_task_class(spec.task_name)(spec.config)
     rng = master_rng(spec.seed)

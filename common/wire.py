@@ -1,0 +1,167 @@
+"""The wire format between master and workers (SPEC 5).
+
+Every message is a msgpack map ``{"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body":
+...}``. numpy arrays travel as ``{"__nd__": [dtype, shape, bytes]}`` (exact, any dtype);
+integer map keys are allowed. :func:`decode` checks version, run id and kind and raises
+:class:`WireError` with a one-line reason; receivers log it, count it and carry on.
+
+Kinds: ``hello`` (worker asks for a job), ``job``, ``idle`` (no job yet, ask again), ``done``
+(the run is over), ``result``, ``heartbeat`` (a worker is still on a job), ``front`` (the live
+bar set), ``config`` (the run's resolved config, for workers).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from common.jobs import Job, Result, StopRecord
+
+SCHEMA_VERSION = 1
+KINDS = frozenset({"hello", "job", "idle", "done", "result", "heartbeat", "front", "config"})
+_ND = "__nd__"
+
+
+class WireError(ValueError):
+    """A message that cannot be accepted: malformed, another version, another run, wrong kind."""
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return {_ND: [obj.dtype.str, list(obj.shape), obj.tobytes()]}
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, tuple | set):
+        return list(obj)
+    raise TypeError(f"cannot send {type(obj).__name__}")
+
+
+def _hook(obj: dict) -> Any:
+    if _ND in obj and len(obj) == 1:
+        dtype, shape, data = obj[_ND]
+        return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape).copy()
+    return obj
+
+
+def encode(kind: str, run_id: str, body: Any) -> bytes:
+    if kind not in KINDS:
+        raise ValueError(f"unknown message kind {kind!r}")
+    message = {"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body": body}
+    return msgpack.packb(message, default=_default, use_bin_type=True)
+
+
+def decode(
+    data: bytes, run_id: str, kinds: frozenset[str] | set[str] | None = None
+) -> tuple[str, Any]:
+    """(kind, body) of a message for ``run_id``; raises WireError naming what is wrong."""
+    try:
+        message = msgpack.unpackb(bytes(data), object_hook=_hook, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises many types on garbage
+        raise WireError(f"malformed message ({type(exc).__name__})") from None
+    if not isinstance(message, dict) or not {"v", "run", "kind", "body"} <= message.keys():
+        raise WireError("malformed message (not an evo envelope)")
+    if message["v"] != SCHEMA_VERSION:
+        raise WireError(f"schema version {message['v']!r}, expected {SCHEMA_VERSION}")
+    if message["run"] != run_id:
+        raise WireError(f"message for run {message['run']!r}, this is run {run_id!r}")
+    kind = message["kind"]
+    if kinds is not None and kind not in kinds:
+        raise WireError(f"unexpected message kind {kind!r}")
+    return kind, message["body"]
+
+
+# ---------------------------------------------------------------------- payloads
+def job_to_wire(job: Job, genome: Any) -> dict[str, Any]:
+    return {
+        "job_id": job.job_id,
+        "attempt": job.attempt,
+        "genome_id": job.genome_id,
+        "genome": genome,
+        "epoch": job.epoch,
+        "base": job.base,
+        "envs": list(job.envs),
+        "training_set": list(job.training_set),
+        "known": {int(k): [float(x) for x in v] for k, v in job.known.items()},
+        "bar": np.ascontiguousarray(job.bar, dtype=np.float64),
+        "stoppable": job.stoppable,
+        "kind": job.kind,
+    }
+
+
+def job_from_wire(body: dict[str, Any], decode_genome: Any) -> Job:
+    try:
+        return Job(
+            job_id=int(body["job_id"]),
+            genome_id=int(body["genome_id"]),
+            genome=decode_genome(body["genome"]),
+            epoch=int(body["epoch"]),
+            base=int(body["base"]),
+            envs=tuple(int(e) for e in body["envs"]),
+            training_set=tuple(int(e) for e in body["training_set"]),
+            known={int(k): [float(x) for x in v] for k, v in body["known"].items()},
+            bar=np.asarray(body["bar"], dtype=np.float64),
+            stoppable=bool(body["stoppable"]),
+            attempt=int(body["attempt"]),
+            kind=str(body["kind"]),
+        )
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise WireError(f"malformed job ({type(exc).__name__}: {exc})") from None
+
+
+def result_to_wire(result: Result) -> dict[str, Any]:
+    stop = result.stopped
+    return {
+        "job_id": result.job_id,
+        "attempt": result.attempt,
+        "genome_id": result.genome_id,
+        "epoch": result.epoch,
+        "base": result.base,
+        "envs": list(result.envs),
+        "values": {int(k): [float(x) for x in v] for k, v in result.values.items()},
+        "steps": {int(k): int(v) for k, v in result.steps.items()},
+        "stopped": None
+        if stop is None
+        else {"env": stop.env, "step": stop.step, "reason": stop.reason, "bound": stop.bound},
+        "first_dominated": None if result.first_dominated is None else list(result.first_dominated),
+        "steps_per_env": result.steps_per_env,
+        "extras": {int(k): v for k, v in result.extras.items()},
+        "wall_s": result.wall_s,
+        "cpu_s": result.cpu_s,
+        "worker": result.worker,
+    }
+
+
+def result_from_wire(body: dict[str, Any]) -> Result:
+    try:
+        stop = body["stopped"]
+        fd = body["first_dominated"]
+        return Result(
+            job_id=int(body["job_id"]),
+            attempt=int(body["attempt"]),
+            genome_id=int(body["genome_id"]),
+            epoch=int(body["epoch"]),
+            base=int(body["base"]),
+            envs=tuple(int(e) for e in body["envs"]),
+            values={int(k): [float(x) for x in v] for k, v in body["values"].items()},
+            steps={int(k): int(v) for k, v in body["steps"].items()},
+            stopped=None
+            if stop is None
+            else StopRecord(
+                int(stop["env"]),
+                int(stop["step"]),
+                str(stop["reason"]),
+                [float(x) for x in stop["bound"]],
+            ),
+            first_dominated=None if fd is None else (int(fd[0]), int(fd[1])),
+            steps_per_env=int(body["steps_per_env"]),
+            extras={int(k): v for k, v in body["extras"].items()},
+            wall_s=float(body["wall_s"]),
+            cpu_s=float(body["cpu_s"]),
+            worker=str(body["worker"]),
+        )
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None

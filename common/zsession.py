@@ -1,0 +1,99 @@
+"""Opening Zenoh sessions for master and workers: the key space and the session config.
+
+Keys of run R: ``evo/R/next`` (the master's job queryable: workers pull), ``evo/R/result``
+(results, BLOCK), ``evo/R/heartbeat`` (a worker still on a job), ``evo/R/front`` (the live bar
+set), ``evo/R/config`` (queryable: the run's resolved config), ``evo/R/workers/<id>``
+(liveliness tokens).
+
+A ``--zenoh-config`` file is loaded as is (TLS, user/password, access control pass through);
+explicit endpoints and the mode are then set on top, and multicast scouting is off unless the
+file turns it on, so nothing leaves the endpoints a user named.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from common.errors import BadInput
+
+
+@dataclass(frozen=True)
+class Keys:
+    run_id: str
+
+    def __post_init__(self) -> None:
+        bad = set("/*$?#") & set(self.run_id)
+        if not self.run_id or bad:
+            raise BadInput(f"--run-id {self.run_id!r}: must be non-empty without / * $ ? #")
+
+    @property
+    def prefix(self) -> str:
+        return f"evo/{self.run_id}"
+
+    @property
+    def next(self) -> str:
+        return f"{self.prefix}/next"
+
+    @property
+    def result(self) -> str:
+        return f"{self.prefix}/result"
+
+    @property
+    def heartbeat(self) -> str:
+        return f"{self.prefix}/heartbeat"
+
+    @property
+    def front(self) -> str:
+        return f"{self.prefix}/front"
+
+    @property
+    def config(self) -> str:
+        return f"{self.prefix}/config"
+
+    def worker(self, worker_id: str) -> str:
+        return f"{self.prefix}/workers/{worker_id}"
+
+    @property
+    def workers(self) -> str:
+        return f"{self.prefix}/workers/*"
+
+
+def session_config(
+    mode: str,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    config_file: Path | None = None,
+    lease_ms: int | None = None,
+) -> zenoh.Config:
+    if config_file is not None:
+        try:
+            config = zenoh.Config.from_file(str(config_file))
+        except Exception as exc:  # zenoh reports parse errors as a generic exception
+            raise BadInput(f"--zenoh-config {config_file}: {' '.join(str(exc).split())}") from None
+    else:
+        config = zenoh.Config()
+        config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("mode", json.dumps(mode))
+    try:
+        if listen is not None:
+            config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect is not None:
+            config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    except Exception as exc:
+        raise BadInput(
+            f"bad endpoint in {listen or connect}: {' '.join(str(exc).split())}"
+        ) from None
+    if lease_ms is not None:
+        config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    return config
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    try:
+        return zenoh.open(config)
+    except Exception as exc:
+        raise BadInput(f"cannot open a zenoh session: {' '.join(str(exc).split())}") from None

@@ -1,0 +1,81 @@
+"""The embedded default of ``evo run``: a master and N local worker processes on loopback.
+
+No router and nothing to configure: the master listens on a free ``tcp/127.0.0.1`` port it picks
+itself, workers are ``evo-worker`` processes connected to it. Ctrl-C stops the workers, leaves a
+resumable checkpoint and a summary.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+from common.zsession import Keys, session_config
+from master.run import RunSpec
+from master.service import MasterService
+
+
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def worker_command(run_id: str, endpoint: str, index: int) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "worker.service",
+        "--run-id",
+        run_id,
+        "--connect",
+        endpoint,
+        "--id",
+        f"local{index}-{os.getpid()}",
+    ]
+
+
+def stop_workers(procs: list[subprocess.Popen], grace_s: float = 5.0) -> None:
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGTERM)
+    for proc in procs:
+        try:
+            proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run_embedded(
+    spec: RunSpec, out: Path, workers: int, show_progress: bool = True
+) -> dict[str, Any]:
+    run_id = f"local-{uuid.uuid4().hex[:8]}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    config = session_config("peer", listen=[endpoint], connect=[])
+    master = MasterService(spec, out, Keys(run_id), config, show_progress=show_progress)
+    procs: list[subprocess.Popen] = []
+    try:
+        for i in range(workers):
+            procs.append(
+                subprocess.Popen(
+                    worker_command(run_id, endpoint, i),
+                    stdout=subprocess.DEVNULL,
+                    # workers are told "done" by the master; Ctrl-C is the master's to handle
+                    start_new_session=True,
+                )
+            )
+        return master.run()
+    finally:
+        master.close()
+        stop_workers(procs, grace_s=5.0)

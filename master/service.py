@@ -1,0 +1,369 @@
+"""``evo-master``: the search driven by results arriving asynchronously over Zenoh.
+
+One thread owns all state. Zenoh callbacks only put what arrives (job requests, results,
+heartbeats, workers joining and leaving) into an inbox; the loop takes it from there, asks the
+search for jobs while requests are parked, requeues the jobs of vanished workers and of expired
+leases, publishes the front whenever it changes, and checkpoints every ``checkpoint_s``.
+
+Exactly once: a job goes to the one worker whose ``get`` it answers; every job has an id and
+an attempt; the search accepts one result per (id, attempt) and drops late, duplicate and
+stale-epoch ones (counted). A requeued job gets a new attempt, so the old attempt's result,
+should it still come, is dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import pickle
+import queue
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common.errors import BadInput
+from common.jobs import Job
+from common.task import Task
+from common.wire import WireError, decode, encode, job_to_wire, result_from_wire
+from common.zsession import Keys, open_session
+from master.progress import Progress
+from master.run import RunSpec, Search, best_genomes, build, summary
+from master.rundir import EVENTS, RunDir
+
+log = logging.getLogger("evo.master")
+
+CHECKPOINT = "checkpoint.pkl"
+CHECKPOINT_SCHEMA = 1
+PARK_S = 2.0  # a parked job request is answered "idle" after this long (workers ask again)
+DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" this long
+
+
+@dataclass
+class InFlight:
+    job: Job
+    worker: str
+    deadline: float
+
+
+@dataclass
+class ServiceCounters:
+    dropped_messages: int = 0
+    drop_reasons: dict[str, int] = field(default_factory=dict)
+    lease_expired: int = 0
+    workers_lost: int = 0
+    jobs_sent: int = 0
+
+
+class MasterService:
+    def __init__(
+        self,
+        spec: RunSpec,
+        out: Path,
+        keys: Keys,
+        config: zenoh.Config,
+        resume: bool = False,
+        show_progress: bool = True,
+    ) -> None:
+        self.spec = spec
+        self.keys = keys
+        self.out = Path(out)
+        self.lease_s = float(spec.config["lease_s"])
+        self.checkpoint_s = float(spec.config["checkpoint_s"])
+        self.counters = ServiceCounters()
+        self.in_flight: dict[int, InFlight] = {}
+        self.parked: deque[tuple[float, Any, str]] = deque()
+        self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.workers: set[str] = set()
+        if resume:
+            self.task, self.search = self._restore()
+        else:
+            self.task, self.search = build(spec)
+        self.rundir = RunDir(self.out)
+        if not resume:
+            self.rundir.write_config(spec.to_json())
+        self.progress = Progress(spec, enabled=show_progress)
+        self._published_version = -1
+        self._next_checkpoint = time.perf_counter() + self.checkpoint_s
+        self._config_reply = encode("config", keys.run_id, spec.to_json())
+        self.session = open_session(config)
+        self._declare()
+
+    # ------------------------------------------------------------------ zenoh side
+    def _declare(self) -> None:
+        s, k = self.session, self.keys
+        inbox = self.inbox
+        self._entities = [
+            s.declare_queryable(k.next, lambda q: inbox.put(("query", q))),
+            s.declare_queryable(k.config, self._on_config),
+            s.declare_subscriber(
+                k.result, lambda smp: inbox.put(("result", smp.payload.to_bytes()))
+            ),
+            s.declare_subscriber(
+                k.heartbeat, lambda smp: inbox.put(("heartbeat", smp.payload.to_bytes()))
+            ),
+            s.liveliness().declare_subscriber(k.workers, self._on_liveliness, history=True),
+        ]
+        self._front_pub = s.declare_publisher(
+            k.front, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+
+    def _on_config(self, query: zenoh.Query) -> None:
+        # answered at once from the callback thread: immutable bytes, no shared state
+        with query:
+            query.reply(query.key_expr, self._config_reply)
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        worker = str(sample.key_expr).rsplit("/", 1)[-1]
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        self.inbox.put(("gone" if gone else "joined", worker))
+
+    def close(self) -> None:
+        try:
+            self.session.close()
+        finally:
+            self.rundir.close()
+            self.task.close()
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> dict[str, Any]:
+        interrupted = False
+        try:
+            with self.progress:
+                while not self.search.done:
+                    self._step(timeout=0.02)
+                    self.progress.update(self.search)
+        except KeyboardInterrupt:
+            interrupted = True
+            self.search.stop_reason = "interrupted"
+        finally:
+            self.rundir.log(self.search.drain_events())
+            self.checkpoint()
+            if not interrupted:
+                self._say_done()
+            result = self.summary()
+            self.rundir.write_summary(result)
+            self.rundir.write_best(best_genomes(self.task, self.search))
+        if interrupted:
+            raise KeyboardInterrupt
+        return result
+
+    def summary(self) -> dict[str, Any]:
+        result = summary(self.spec, self.search, self.counters.dropped_messages)
+        result["drop_reasons"] = dict(self.counters.drop_reasons)
+        result["lease_expired"] = self.counters.lease_expired
+        result["workers_lost"] = self.counters.workers_lost
+        result["run_id"] = self.keys.run_id
+        return result
+
+    def _step(self, timeout: float) -> None:
+        try:
+            item = self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            item = None
+        while item is not None:
+            self._handle(*item)
+            if self.search.done:
+                break
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                item = None
+        now = time.perf_counter()
+        self._expire_leases(now)
+        self._dispatch(now)
+        self._publish_front()
+        self.rundir.log(self.search.drain_events())
+        if now >= self._next_checkpoint:
+            self.checkpoint()
+            self._next_checkpoint = now + self.checkpoint_s
+
+    def _handle(self, kind: str, data: Any) -> None:
+        if kind == "query":
+            self._on_job_request(data)
+        elif kind == "result":
+            self._on_result(data)
+        elif kind == "heartbeat":
+            self._on_heartbeat(data)
+        elif kind == "joined":
+            self.workers.add(data)
+        elif kind == "gone":
+            self._on_worker_gone(data)
+
+    def _drop(self, reason: str, err: Exception | str) -> None:
+        self.counters.dropped_messages += 1
+        self.counters.drop_reasons[reason] = self.counters.drop_reasons.get(reason, 0) + 1
+        log.warning("dropped %s message: %s", reason, err)
+        self.search.events.append({"type": "dropped_message", "what": reason, "why": str(err)})
+
+    # ---------------------------------------------------------------- messages
+    def _on_job_request(self, query: zenoh.Query) -> None:
+        payload = query.payload
+        try:
+            if payload is None:
+                raise WireError("empty job request")
+            _, body = decode(payload.to_bytes(), self.keys.run_id, {"hello"})
+            worker = str(body["worker"])
+        except (WireError, KeyError, TypeError) as err:
+            self._drop("hello", err)
+            query.drop()
+            return
+        self.workers.add(worker)
+        self.parked.append((time.perf_counter(), query, worker))
+
+    def _on_result(self, data: bytes) -> None:
+        try:
+            _, body = decode(data, self.keys.run_id, {"result"})
+            result = result_from_wire(body)
+        except WireError as err:
+            self._drop("result", err)
+            return
+        self.in_flight.pop(result.job_id, None)
+        self.search.tell(result)
+
+    def _on_heartbeat(self, data: bytes) -> None:
+        try:
+            _, body = decode(data, self.keys.run_id, {"heartbeat"})
+            job_id, attempt = int(body["job_id"]), int(body["attempt"])
+        except (WireError, KeyError, TypeError, ValueError) as err:
+            self._drop("heartbeat", err)
+            return
+        entry = self.in_flight.get(job_id)
+        if entry is not None and entry.job.attempt == attempt:
+            entry.deadline = time.perf_counter() + self.lease_s
+
+    def _on_worker_gone(self, worker: str) -> None:
+        self.workers.discard(worker)
+        lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
+        if lost:
+            self.counters.workers_lost += 1
+        for job_id in lost:
+            del self.in_flight[job_id]
+            self.search.requeue(job_id)
+            self.search.events.append(
+                {"type": "requeue", "job_id": job_id, "worker": worker, "why": "worker gone"}
+            )
+
+    def _expire_leases(self, now: float) -> None:
+        expired = [jid for jid, f in self.in_flight.items() if f.deadline < now]
+        for job_id in expired:
+            worker = self.in_flight.pop(job_id).worker
+            self.counters.lease_expired += 1
+            self.search.requeue(job_id)
+            self.search.events.append(
+                {"type": "requeue", "job_id": job_id, "worker": worker, "why": "lease expired"}
+            )
+
+    def _dispatch(self, now: float) -> None:
+        while self.parked and not self.search.done:
+            job = self.search.ask()
+            if job is None:
+                break
+            _, query, worker = self.parked.popleft()
+            message = encode(
+                "job", self.keys.run_id, job_to_wire(job, self.task.encode_genome(job.genome))
+            )
+            try:
+                with query:
+                    query.reply(query.key_expr, message)
+            except Exception as err:  # the asker is gone: requeue at once
+                log.warning("job %d: reply failed (%s), requeued", job.job_id, err)
+                self.search.requeue(job.job_id)
+                continue
+            self.in_flight[job.job_id] = InFlight(job, worker, now + self.lease_s)
+            self.counters.jobs_sent += 1
+        idle = encode("idle", self.keys.run_id, {})
+        while self.parked and now - self.parked[0][0] > PARK_S:
+            _, query, _ = self.parked.popleft()
+            with query:
+                query.reply(query.key_expr, idle)
+
+    def _publish_front(self) -> None:
+        live = self.search.live_front()
+        if live is None:
+            return
+        epoch, base, version, matrix = live
+        if version == self._published_version:
+            return
+        body = {"epoch": epoch, "base": base, "version": version, "matrix": matrix}
+        self._front_pub.put(encode("front", self.keys.run_id, body))
+        self._published_version = version
+
+    def _say_done(self) -> None:
+        done = encode("done", self.keys.run_id, {"stop_reason": self.search.stop_reason})
+        until = time.perf_counter() + DONE_GRACE_S
+        while True:
+            while self.parked:
+                _, query, _ = self.parked.popleft()
+                with query:
+                    query.reply(query.key_expr, done)
+            if time.perf_counter() >= until:
+                break
+            try:
+                kind, data = self.inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if kind == "query":
+                self._on_job_request(data)
+
+    # ------------------------------------------------------------- checkpoint
+    def checkpoint(self) -> None:
+        """Atomically write the whole search state and where the event log stood."""
+        self.rundir.flush()
+        state = {
+            "schema": CHECKPOINT_SCHEMA,
+            "spec": self.spec.to_json(),
+            "run_id": self.keys.run_id,
+            "search": self.search,
+            "events_offset": (self.out / EVENTS).stat().st_size,
+            "counters": self.counters,
+        }
+        tmp = self.out / f".{CHECKPOINT}.tmp"
+        with open(tmp, "wb") as fh:
+            pickle.dump(state, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.out / CHECKPOINT)
+
+    def _restore(self) -> tuple[Task, Search]:
+        state = read_checkpoint(self.out)
+        if state["run_id"] != self.keys.run_id:
+            raise BadInput(
+                f"--resume {self.out}: checkpoint is of run {state['run_id']!r}, "
+                f"not {self.keys.run_id!r}"
+            )
+        task, _ = build(self.spec)
+        search: Search = state["search"]
+        search.attach(task)
+        self.counters = state["counters"]
+        # the log after the checkpoint describes work this state never saw: cut it off
+        with open(self.out / EVENTS, "r+b") as fh:
+            fh.truncate(state["events_offset"])
+        # in-flight jobs of the dead master are issued again
+        for job_id in list(search.jobs):
+            search.requeue(job_id)
+        search.events.append(
+            {
+                "type": "resume",
+                "evaluations": search.counters.evaluations,
+                "run_id": self.keys.run_id,
+            }
+        )
+        return task, search
+
+
+def read_checkpoint(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / CHECKPOINT
+    try:
+        with open(path, "rb") as fh:
+            state = pickle.load(fh)  # our own file, in the run directory the user named
+    except FileNotFoundError:
+        raise BadInput(f"--resume {run_dir}: no {CHECKPOINT} there") from None
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+        raise BadInput(f"--resume {run_dir}: unreadable checkpoint ({exc})") from None
+    if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
+        raise BadInput(f"--resume {run_dir}: checkpoint schema is not {CHECKPOINT_SCHEMA}")
+    return state

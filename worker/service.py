@@ -1,0 +1,245 @@
+"""``evo-worker``: pull jobs from a master over Zenoh, evaluate them, send results back.
+
+The worker is a Zenoh client: it holds a liveliness token (the master requeues its jobs when
+the token goes), pulls one job at a time with ``get`` on the master's queryable (so each job
+reaches exactly one worker), and while evaluating polls a depth-1 ring channel for the newest
+front of the job's epoch and base, between steps and without blocking: stopping uses the live
+front. A heartbeat at most every ``heartbeat_s`` keeps the job's lease alive. When the master
+goes away the worker keeps asking; Zenoh reconnects by itself when it comes back.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+import zenoh
+
+from common.cli import run_typer_app
+from common.errors import BadInput
+from common.jobs import Job, Stopping
+from common.task import Task, load_task_class
+from common.wire import (
+    WireError,
+    decode,
+    encode,
+    job_from_wire,
+    result_to_wire,
+)
+from common.zsession import Keys, open_session, session_config
+from worker.evaluator import evaluate
+
+log = logging.getLogger("evo.worker")
+
+REPLY_KINDS = frozenset({"job", "idle", "done"})
+
+
+@dataclass
+class WorkerStats:
+    jobs: int = 0
+    dropped_messages: int = 0
+    busy_s: float = 0.0
+    started: float = 0.0
+
+
+class Worker:
+    def __init__(
+        self,
+        keys: Keys,
+        config: zenoh.Config,
+        worker_id: str | None = None,
+        get_timeout_s: float = 10.0,
+        heartbeat_s: float = 1.0,
+        max_idle_s: float = 0.0,
+    ) -> None:
+        self.keys = keys
+        self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}"
+        self.get_timeout_s = get_timeout_s
+        self.heartbeat_s = heartbeat_s
+        self.max_idle_s = max_idle_s
+        self.session = open_session(config)
+        self.stats = WorkerStats(started=time.perf_counter())
+        self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
+        self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
+        self._task: Task | None = None
+        self._spec: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------ plumbing
+    def close(self) -> None:
+        if self._task is not None:
+            self._task.close()
+        self.session.close()
+
+    def __enter__(self) -> Worker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _drop(self, what: str, err: Exception) -> None:
+        self.stats.dropped_messages += 1
+        log.warning("dropped %s: %s", what, err)
+
+    def _ask(self, key: str, kinds: frozenset[str], payload: bytes) -> tuple[str, Any] | None:
+        """One request to the master; None when nobody answered in time."""
+        for reply in self.session.get(key, payload=payload, timeout=self.get_timeout_s):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(reply.ok.payload.to_bytes(), self.keys.run_id, kinds)
+            except WireError as err:
+                self._drop("reply", err)
+        return None
+
+    def _ensure_task(self) -> bool:
+        if self._task is not None:
+            return True
+        hello = encode("hello", self.keys.run_id, {"worker": self.worker_id})
+        answer = self._ask(self.keys.config, frozenset({"config"}), hello)
+        if answer is None:
+            return False
+        spec = answer[1]
+        try:
+            self._task = load_task_class(spec["task"])(spec["config"])
+            self._stopping = Stopping.parse(spec["stopping"])
+            self._seed = int(spec["config"]["seed"])
+        except (BadInput, KeyError, TypeError, ValueError) as err:
+            self._drop("config", err)
+            return False
+        self._spec = spec
+        log.info("worker %s: task %s, stopping %s", self.worker_id, spec["task"], spec["stopping"])
+        return True
+
+    # ---------------------------------------------------------------------- loop
+    def run(self, max_jobs: int = 0) -> int:
+        """Work until the master says the run is done (returns jobs evaluated)."""
+        idle_since = time.perf_counter()
+        backoff = 0.05
+        while True:
+            if not self._ensure_task():
+                if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
+                    return self.stats.jobs
+                time.sleep(backoff)
+                backoff = min(1.0, backoff * 2)
+                continue
+            hello = encode("hello", self.keys.run_id, {"worker": self.worker_id})
+            answer = self._ask(self.keys.next, REPLY_KINDS, hello)
+            if answer is None or answer[0] == "idle":
+                if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
+                    return self.stats.jobs
+                if answer is None:
+                    time.sleep(backoff)
+                    backoff = min(1.0, backoff * 2)
+                continue
+            backoff = 0.05
+            kind, body = answer
+            if kind == "done":
+                return self.stats.jobs
+            assert self._task is not None
+            try:
+                job = job_from_wire(body, self._task.decode_genome)
+            except WireError as err:
+                self._drop("job", err)
+                continue
+            self._evaluate(job)
+            idle_since = time.perf_counter()
+            if max_jobs and self.stats.jobs >= max_jobs:
+                return self.stats.jobs
+
+    def _evaluate(self, job: Job) -> None:
+        assert self._task is not None
+        t0 = time.perf_counter()
+        result = evaluate(
+            self._task, job, self._seed, self._stopping, self._bar_source(job), self.worker_id
+        )
+        payload = encode("result", self.keys.run_id, result_to_wire(result))
+        self.session.put(
+            self.keys.result, payload, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.stats.jobs += 1
+        self.stats.busy_s += time.perf_counter() - t0
+
+    def _bar_source(self, job: Job) -> Callable[[], np.ndarray | None]:
+        """Polled after every step: the newest front of the job's epoch and base, or None."""
+        seen = -1
+        next_beat = time.monotonic() + self.heartbeat_s
+        beat = encode(
+            "heartbeat",
+            self.keys.run_id,
+            {"worker": self.worker_id, "job_id": job.job_id, "attempt": job.attempt},
+        )
+        try_recv = self._front.try_recv
+        session, beat_key = self.session, self.keys.heartbeat
+
+        def poll() -> np.ndarray | None:
+            nonlocal seen, next_beat
+            now = time.monotonic()
+            if now >= next_beat:
+                session.put(beat_key, beat)
+                next_beat = now + self.heartbeat_s
+            sample = try_recv()
+            if sample is None:
+                return None
+            try:
+                _, body = decode(sample.payload.to_bytes(), self.keys.run_id, {"front"})
+                epoch, base, version = int(body["epoch"]), int(body["base"]), int(body["version"])
+                matrix = np.asarray(body["matrix"], dtype=np.float64)
+            except (WireError, KeyError, TypeError, ValueError) as err:
+                self._drop("front", err)
+                return None
+            if epoch != job.epoch or base != job.base or version <= seen:
+                return None  # another epoch's (or an older) front is never used
+            seen = version
+            return matrix
+
+        return poll
+
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
+
+
+@app.command()
+def worker(
+    connect: Annotated[
+        list[str], typer.Option(help="master endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    ],
+    run_id: Annotated[str, typer.Option(help="run id of the master")] = "default",
+    zenoh_config: Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")] = None,
+    worker_id: Annotated[str | None, typer.Option("--id", help="worker id")] = None,
+    max_idle_s: Annotated[
+        float, typer.Option(min=0, help="exit after this long without work (0: never)")
+    ] = 0.0,
+    lease_ms: Annotated[int | None, typer.Option(help="zenoh link lease (ms)")] = None,
+    verbose: Annotated[bool, typer.Option(help="log each message problem")] = False,
+) -> None:
+    """Evaluate jobs of a running evo-master until it says the run is done."""
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s"
+    )
+    keys = Keys(run_id)
+    config = session_config(
+        "client", listen=[], connect=connect, config_file=zenoh_config, lease_ms=lease_ms
+    )
+    with Worker(keys, config, worker_id, max_idle_s=max_idle_s) as w:
+        jobs = w.run()
+        wall = time.perf_counter() - w.stats.started
+        print(
+            f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.1f} s of {wall:.1f} s, "
+            f"dropped messages {w.stats.dropped_messages}"
+        )
+
+
+def main() -> int:
+    return run_typer_app(app, "evo-worker")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
