@@ -20,7 +20,8 @@ class Counters:
     steps_simulated: int = 0
     discarded_results: int = 0  # results of an earlier epoch
     duplicate_results: int = 0  # unknown job id or attempt: late or duplicate
-    requeued_jobs: int = 0
+    requeued_jobs: int = 0  # in-flight jobs handed out again (worker lost, lease expired)
+    void_stops: int = 0  # stops decided against a front that has since shrunk: re-evaluated
     remote_cpu_s: float = 0.0  # CPU time reported by workers in other processes
     steps_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
     envs_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))

@@ -229,7 +229,7 @@ class ParetoShapingGA(SearchClock):
             return
         if result.stopped is not None and result.base != self.base:
             # the bar that stopped it may have held a member that is gone: void, evaluate again
-            self.counters.requeued_jobs += 1
+            self.counters.void_stops += 1
             self._retry_queue.append(job)
             self._slot_of_job[job.job_id] = slot
             self._event("void_stop", job_id=job.job_id, base=result.base)

@@ -123,6 +123,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "training_set": list(search.training_set),
         "front_history_sha256": search.front_history_sha256,
         "requeued_jobs": c.requeued_jobs,
+        "void_stops": c.void_stops,
         "dropped_messages": dropped_messages,
         "dropped_results": c.duplicate_results + c.discarded_results,
         "wall_s": search.wall_s(),

@@ -78,6 +78,7 @@ class MasterService:
         self.parked: deque[tuple[float, Any, str]] = deque()
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.workers: set[str] = set()
+        self.gone: set[str] = set()  # workers whose liveliness token went away
         if resume:
             self.task, self.search = self._restore()
         else:
@@ -190,6 +191,7 @@ class MasterService:
             self._on_heartbeat(data)
         elif kind == "joined":
             self.workers.add(data)
+            self.gone.discard(data)
         elif kind == "gone":
             self._on_worker_gone(data)
 
@@ -211,7 +213,9 @@ class MasterService:
             self._drop("hello", err)
             query.drop()
             return
-        self.workers.add(worker)
+        if worker in self.gone:
+            query.drop()
+            return
         self.parked.append((time.perf_counter(), query, worker))
 
     def _on_result(self, data: bytes) -> None:
@@ -237,6 +241,9 @@ class MasterService:
 
     def _on_worker_gone(self, worker: str) -> None:
         self.workers.discard(worker)
+        self.gone.add(worker)
+        # its parked requests would hand jobs to nobody
+        self.parked = deque(entry for entry in self.parked if entry[2] != worker)
         lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
         if lost:
             self.counters.workers_lost += 1

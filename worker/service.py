@@ -65,7 +65,7 @@ class Worker:
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
         self.max_idle_s = max_idle_s
-        self.session = open_session(config)
+        self.session = self._open(config)
         self.stats = WorkerStats(started=time.perf_counter())
         self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
         self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
@@ -73,6 +73,19 @@ class Worker:
         self._spec: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ plumbing
+    def _open(self, config: zenoh.Config) -> zenoh.Session:
+        """Open the client session, waiting for the master to come up if it is not yet."""
+        give_up = time.monotonic() + self.max_idle_s if self.max_idle_s else None
+        delay = 0.05
+        while True:
+            try:
+                return open_session(config)
+            except BadInput:
+                if give_up is not None and time.monotonic() > give_up:
+                    raise
+                time.sleep(delay)
+                delay = min(1.0, delay * 2)
+
     def close(self) -> None:
         if self._task is not None:
             self._task.close()

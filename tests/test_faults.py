@@ -1,0 +1,154 @@
+"""Fault tolerance with real processes: evo-master and evo-worker on 127.0.0.1."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from master.embedded import free_loopback_port
+
+BIN = Path(sys.executable).parent
+
+
+def cmd(name: str) -> list[str]:
+    script = BIN / name
+    if script.exists():
+        return [str(script)]
+    module = "master.cli" if name == "evo-master" else "worker.service"
+    return [sys.executable, "-c", f"import sys; from {module} import *; sys.exit(main())"]
+
+
+def evaluations_logged(run_dir: Path) -> int:
+    path = run_dir / "events.jsonl"
+    if not path.exists():
+        return 0
+    return path.read_text().count('"type": "evaluation"')
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+class Cluster:
+    def __init__(self, tmp_path: Path, run_id: str, sets: list[str]) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+        self.run_id = run_id
+        self.out = tmp_path / run_id
+        self.sets = sets
+        self.procs: list[subprocess.Popen] = []
+        self.master: subprocess.Popen | None = None
+        self.workers: list[subprocess.Popen] = []
+
+    def start_master(self, resume: bool = False) -> subprocess.Popen:
+        args = [*cmd("evo-master"), "quadruped", "--run-id", self.run_id]
+        args += ["--listen", self.endpoint, "--quiet"]
+        if resume:
+            args += ["--resume", str(self.out)]
+        else:
+            args += ["--preset", "tiny", "--seed", "5", "--out", str(self.out)]
+            for s in self.sets:
+                args += ["--set", s]
+        self.master = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.procs.append(self.master)
+        return self.master
+
+    def start_worker(self, i: int) -> subprocess.Popen:
+        args = [*cmd("evo-worker"), "--run-id", self.run_id, "--connect", self.endpoint]
+        args += ["--id", f"w{i}"]
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+        self.procs.append(proc)
+        self.workers.append(proc)
+        return proc
+
+    def finish(self, timeout: float = 120) -> dict:
+        assert self.master is not None
+        _, err = self.master.communicate(timeout=timeout)
+        assert self.master.returncode == 0, err.decode()[-2000:]
+        return json.loads((self.out / "summary.json").read_text())
+
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(proc.pid, signal.SIGCONT)
+                proc.kill()
+            proc.wait(timeout=10)
+
+
+@pytest.fixture
+def cluster_factory(tmp_path):
+    made: list[Cluster] = []
+
+    def make(run_id: str, sets: list[str]) -> Cluster:
+        c = Cluster(tmp_path, run_id, sets)
+        made.append(c)
+        return c
+
+    yield make
+    for c in made:
+        c.close()
+
+
+BUDGET = ["budget.evaluations=300", "checkpoint_s=1", "steps_per_env=100", "thresholds=0.9,0.9,0.9"]
+
+
+def test_sigkill_of_a_worker_requeues_its_job(cluster_factory):
+    c = cluster_factory("kill-worker", BUDGET)
+    c.start_master()
+    victim = c.start_worker(0)
+    c.start_worker(1)
+    wait_for(lambda: evaluations_logged(c.out) >= 40, 60, "40 evaluations")
+    victim.kill()
+    summary = c.finish()
+    assert summary["evaluations"] >= 300
+    assert summary["requeued_jobs"] >= 1 and summary["workers_lost"] >= 1
+
+
+def test_a_hung_worker_is_detected_by_its_lease(cluster_factory):
+    c = cluster_factory("hung-worker", [*BUDGET, "lease_s=1.5"])
+    c.start_master()
+    victim = c.start_worker(0)
+    c.start_worker(1)
+    wait_for(lambda: evaluations_logged(c.out) >= 40, 60, "40 evaluations")
+    os.kill(victim.pid, signal.SIGSTOP)
+    summary = c.finish()
+    assert summary["evaluations"] >= 300
+    assert summary["lease_expired"] >= 1 and summary["requeued_jobs"] >= 1
+
+
+def test_sigkill_of_the_master_then_resume(cluster_factory):
+    c = cluster_factory("kill-master", BUDGET)
+    first = c.start_master()
+    c.start_worker(0)
+    c.start_worker(1)
+    wait_for(lambda: (c.out / "checkpoint.pkl").exists(), 60, "a checkpoint")
+    wait_for(lambda: evaluations_logged(c.out) >= 120, 60, "120 evaluations")
+    first.kill()
+    first.wait(timeout=10)
+    before = evaluations_logged(c.out)
+    c.start_master(resume=True)
+    summary = c.finish()
+    assert summary["evaluations"] >= 300
+    events = (c.out / "events.jsonl").read_text().splitlines()
+    resumed = [json.loads(e) for e in events if '"type": "resume"' in e]
+    assert len(resumed) == 1 and 0 < resumed[0]["evaluations"] <= before
+    # the log holds each accepted evaluation once: cut back to the checkpoint, then continued
+    accepted = [json.loads(e) for e in events if '"type": "evaluation"' in e]
+    assert len(accepted) == summary["evaluations"]
+    # workers reconnected by themselves and were told the run is over
+    for w in c.workers:
+        w.wait(timeout=30)
+        assert w.returncode == 0

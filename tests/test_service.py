@@ -1,0 +1,99 @@
+"""Master and workers over real Zenoh sessions, in process, on 127.0.0.1 (multicast off)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import msgpack
+import zenoh
+
+from common.wire import SCHEMA_VERSION, encode
+from common.zsession import Keys, open_session, session_config
+from master.embedded import free_loopback_port
+from master.run import resolve_spec
+from master.rundir import read_events
+from master.service import MasterService
+from worker.service import Worker
+
+TASK = "synthetic:SyntheticTask"
+
+
+def start_workers(keys, endpoint, n, **kw):
+    workers = [
+        Worker(keys, session_config("client", [], [endpoint]), f"w{i}", get_timeout_s=3.0, **kw)
+        for i in range(n)
+    ]
+    threads = [threading.Thread(target=w.run, daemon=True) for w in workers]
+    for t in threads:
+        t.start()
+    return workers, threads
+
+
+def serve(tmp_path, sets, n_workers=3, run_id="t1", before_run=None, **worker_kw):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(TASK, "tiny", "both", None, sets, seed=3)
+    keys = Keys(run_id)
+    master = MasterService(
+        spec, tmp_path / "run", keys, session_config("peer", [endpoint], []), show_progress=False
+    )
+    workers, threads = start_workers(keys, endpoint, n_workers, **worker_kw)
+    try:
+        if before_run is not None:
+            before_run(endpoint, keys)
+        summary = master.run()
+    finally:
+        master.close()
+        for t in threads:
+            t.join(timeout=10)
+        for w in workers:
+            w.close()
+    assert not any(t.is_alive() for t in threads), "a worker did not hear 'done'"
+    return summary, workers
+
+
+def test_every_job_is_evaluated_exactly_once(tmp_path):
+    summary, workers = serve(tmp_path, {"budget.evaluations": "150", "threshold": "0.99"})
+    assert summary["evaluations"] == 150
+    events = read_events(tmp_path / "run")
+    accepted = [e["job_id"] for e in events if e["type"] == "evaluation"]
+    assert len(accepted) == len(set(accepted)) == 150
+    assert summary["requeued_jobs"] == 0 and summary["dropped_messages"] == 0
+    # beyond the accepted ones, workers only did re-evaluations of void stops, results the
+    # search dropped, and at most one job each still running when the budget ran out
+    done = sum(w.stats.jobs for w in workers)
+    assert 150 <= done <= 150 + summary["void_stops"] + summary["dropped_results"] + len(workers)
+    assert sum(1 for w in workers if w.stats.jobs > 0) >= 2  # the work was shared
+
+
+def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
+    bad = [
+        b"\x00garbage",
+        msgpack.packb({"v": SCHEMA_VERSION + 7, "run": "t2", "kind": "result", "body": {}}),
+        encode("result", "someone-else", {"job_id": 1}),
+        encode("result", "t2", {"job_id": "not a result"}),
+    ]
+
+    def rogue(endpoint, keys):
+        session = open_session(session_config("client", [], [endpoint]))
+        try:
+            time.sleep(0.3)
+            for data in bad:
+                for key in (keys.result, keys.heartbeat, keys.front):
+                    session.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
+                list(session.get(keys.next, payload=data, timeout=1.0))
+        finally:
+            session.close()
+
+    summary, workers = serve(
+        tmp_path, {"budget.evaluations": "120", "threshold": "0.99"}, run_id="t2", before_run=rogue
+    )
+    assert summary["evaluations"] == 120  # the run went on
+    # results (4), heartbeats (4) and job requests (4) at the master
+    assert summary["dropped_messages"] >= 12, summary["drop_reasons"]
+    assert set(summary["drop_reasons"]) >= {"result", "heartbeat", "hello"}
+    saved = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert saved["dropped_messages"] == summary["dropped_messages"]
+    # each worker saw the bad fronts while it was evaluating, or never polled: either way alive
+    assert all(w.stats.jobs > 0 for w in workers)
