@@ -138,3 +138,44 @@ def test_unstoppable_jobs_ignore_the_bar(task):
     job.stoppable = False
     res = evaluate(task, job, SEED, Stopping.parse("both"))
     assert res.stopped is None and res.steps_simulated == 4 * task.steps_per_env
+
+
+def test_unstoppable_jobs_ignore_a_live_bar_too(task):
+    genome = np.full(8, 0.1)
+    job = job_for(genome, np.zeros((0, 2)))
+    job.stoppable = False
+    res = evaluate(task, job, SEED, Stopping.parse("both"), lambda: np.array([[0.95, 0.95]]))
+    assert res.stopped is None and res.first_dominated is None
+    assert res.steps_simulated == 4 * task.steps_per_env
+
+
+def test_a_stale_front_of_the_same_epoch_never_stops_what_the_current_would_not(task):
+    """Within an epoch the front only gains members that dominate or join it, so the region
+    it dominates only grows: an older front is more lenient, never unsafe."""
+    from common.dominance import Front
+
+    rng = master_rng(9)
+    checked = 0
+    for trial in range(25):
+        front = Front()
+        history = []
+        for i in range(12):
+            front.insert(i, rng.uniform(0.1, 0.9, size=2))
+            history.append(front.matrix().copy())
+        genome = task.random_genome(rng)
+        current = evaluate(task, job_for(genome, history[-1]), SEED, Stopping.parse("both"))
+        for stale in history[:-1]:
+            old = evaluate(task, job_for(genome, stale), SEED, Stopping.parse("both"))
+            if old.first_dominated is not None:
+                checked += 1
+                assert current.first_dominated is not None
+                assert current.first_dominated <= old.first_dominated
+            # and a live source that moves from the stale to the current front stops no later
+            feed = iter([None, None, history[-1]])
+            live = evaluate(
+                task, job_for(genome, stale), SEED, Stopping.parse("both"), lambda: next(feed, None)
+            )
+            if live.first_dominated is not None:
+                assert current.first_dominated is not None
+                assert current.first_dominated <= live.first_dominated
+    assert checked >= 10

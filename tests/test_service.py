@@ -9,6 +9,7 @@ import time
 import msgpack
 import zenoh
 
+from common.errors import BadInput
 from common.wire import SCHEMA_VERSION, encode
 from common.zsession import Keys, open_session, session_config
 from master.embedded import free_loopback_port
@@ -97,3 +98,55 @@ def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
     assert saved["dropped_messages"] == summary["dropped_messages"]
     # each worker saw the bad fronts while it was evaluating, or never polled: either way alive
     assert all(w.stats.jobs > 0 for w in workers)
+
+
+def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
+    creds = tmp_path / "credentials.txt"
+    creds.write_text("worker:right-password\n")
+    master_cfg = tmp_path / "master.json5"
+    master_cfg.write_text(
+        json.dumps({"transport": {"auth": {"usrpwd": {"dictionary_file": str(creds)}}}})
+    )
+
+    def worker_cfg(password: str) -> object:
+        path = tmp_path / f"worker-{password}.json5"
+        auth = {"usrpwd": {"user": "worker", "password": password}}
+        path.write_text(json.dumps({"transport": {"auth": auth}}))
+        return path
+
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(TASK, "tiny", "both", None, {"budget.evaluations": "30"}, seed=3)
+    keys = Keys("auth")
+    master = MasterService(
+        spec,
+        tmp_path / "run",
+        keys,
+        session_config("peer", [endpoint], [], master_cfg),
+        show_progress=False,
+    )
+    intruder_jobs: list[int] = []
+
+    def intruder() -> None:
+        cfg = session_config("client", [], [endpoint], worker_cfg("wrong-password"))
+        try:
+            with Worker(keys, cfg, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
+                intruder_jobs.append(w.run())
+        except BadInput:
+            intruder_jobs.append(0)  # could not even connect
+
+    bad = threading.Thread(target=intruder, daemon=True)
+    bad.start()
+    bad.join(timeout=20)
+    assert intruder_jobs == [0]
+    good = Worker(
+        keys, session_config("client", [], [endpoint], worker_cfg("right-password")), "ok"
+    )
+    thread = threading.Thread(target=good.run, daemon=True)
+    thread.start()
+    try:
+        summary = master.run()
+    finally:
+        master.close()
+        thread.join(timeout=10)
+        good.close()
+    assert summary["evaluations"] == 30 and good.stats.jobs >= 30

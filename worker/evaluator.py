@@ -76,6 +76,8 @@ def evaluate(
     t = task.steps_per_env
     e = len(job.training_set)
     bar = _Bar(job.bar if job.stoppable else np.zeros((0, n_obj)), n_obj)
+    if not job.stoppable:
+        bar_source = None  # re-evaluations of front members must never be cut short
 
     values: dict[int, list[float]] = {}
     partial: dict[int, tuple[list[float], int]] = {}
