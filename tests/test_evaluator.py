@@ -156,7 +156,7 @@ def test_a_stale_front_of_the_same_epoch_never_stops_what_the_current_would_not(
 
     rng = master_rng(9)
     checked = 0
-    for trial in range(25):
+    for _ in range(25):
         front = Front()
         history = []
         for i in range(12):
@@ -171,9 +171,9 @@ def test_a_stale_front_of_the_same_epoch_never_stops_what_the_current_would_not(
                 assert current.first_dominated is not None
                 assert current.first_dominated <= old.first_dominated
             # and a live source that moves from the stale to the current front stops no later
-            feed = iter([None, None, history[-1]])
+            feed = iter([None, None, history[-1], *[None] * (4 * task.steps_per_env)])
             live = evaluate(
-                task, job_for(genome, stale), SEED, Stopping.parse("both"), lambda: next(feed, None)
+                task, job_for(genome, stale), SEED, Stopping.parse("both"), feed.__next__
             )
             if live.first_dominated is not None:
                 assert current.first_dominated is not None
