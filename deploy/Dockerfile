@@ -1,0 +1,10 @@
+# One image for master and workers: evo-master / evo-worker are chosen by the compose command.
+FROM python:3.11-slim
+WORKDIR /opt/evo
+COPY pyproject.toml README.md ./
+COPY common ./common
+COPY master ./master
+COPY worker ./worker
+RUN pip install --no-cache-dir . && useradd --create-home evo
+USER evo
+WORKDIR /home/evo

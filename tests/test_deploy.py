@@ -1,0 +1,149 @@
+"""The deployment files: the locked-down Zenoh configs work as documented (TLS, user/password,
+default-deny access control), and the compose file runs the commands the docs show."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import threading
+from pathlib import Path
+
+import pytest
+import yaml
+
+from common.errors import BadInput
+from common.zsession import Keys, session_config
+from master.embedded import free_loopback_port
+from master.run import resolve_spec
+from master.service import MasterService
+from worker.service import Worker
+
+ROOT = Path(__file__).parent.parent
+DEPLOY = ROOT / "deploy"
+
+
+def make_certificates(d: Path) -> None:
+    def openssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60)
+
+    openssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=evo-ca",
+        "-keyout",
+        str(d / "ca-key.pem"),
+        "-out",
+        str(d / "ca.pem"),
+    )
+    openssl(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-subj",
+        "/CN=localhost",
+        "-keyout",
+        str(d / "master-key.pem"),
+        "-out",
+        str(d / "master.csr"),
+    )
+    (d / "san.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    openssl(
+        "x509",
+        "-req",
+        "-in",
+        str(d / "master.csr"),
+        "-CA",
+        str(d / "ca.pem"),
+        "-CAkey",
+        str(d / "ca-key.pem"),
+        "-CAcreateserial",
+        "-days",
+        "2",
+        "-extfile",
+        str(d / "san.ext"),
+        "-out",
+        str(d / "master.pem"),
+    )
+
+
+def localise(name: str, root: Path, password: str | None = None) -> Path:
+    """A deploy config with its /etc/evo paths moved under ``root``."""
+    text = (DEPLOY / "zenoh" / name).read_text().replace("/etc/evo/", f"{root}/")
+    if password is not None:
+        text = text.replace('"change-me"', f'"{password}"')
+    out = root / f"{password or 'x'}-{name}"
+    out.write_text(text)
+    return out
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for certificates")
+def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
+    (tmp_path / "tls").mkdir()
+    make_certificates(tmp_path / "tls")
+    (tmp_path / "credentials.txt").write_text("worker:s3cret\n")
+    endpoint = f"tls/127.0.0.1:{free_loopback_port()}"
+    keys = Keys("locked")
+    spec = resolve_spec(
+        "synthetic:SyntheticTask", "tiny", "both", None, {"budget.evaluations": "40"}, seed=1
+    )
+    master_cfg = session_config("peer", [endpoint], [], localise("master-locked.json5", tmp_path))
+    master = MasterService(spec, tmp_path / "run", keys, master_cfg, show_progress=False)
+    wrong = localise("worker-locked.json5", tmp_path, "guess")
+    right = localise("worker-locked.json5", tmp_path, "s3cret")
+    got: list[int] = []
+
+    def intruder() -> None:
+        try:
+            cfg = session_config("client", [], [endpoint], wrong)
+            with Worker(keys, cfg, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
+                got.append(w.run())
+        except BadInput:
+            got.append(0)
+
+    t = threading.Thread(target=intruder, daemon=True)
+    t.start()
+    t.join(timeout=30)
+    assert got == [0]
+    good = Worker(keys, session_config("client", [], [endpoint], right), "good")
+    thread = threading.Thread(target=good.run, daemon=True)
+    thread.start()
+    try:
+        summary = master.run()
+    finally:
+        master.close()
+        thread.join(timeout=10)
+        good.close()
+    assert summary["evaluations"] == 40 and good.stats.jobs >= 40
+
+
+def documented_commands() -> list[str]:
+    text = (ROOT / "docs" / "deploy.md").read_text()
+    return [
+        " ".join(line.split())
+        for line in re.findall(r"^\s*(evo-(?:master|worker) .+)$", text, re.M)
+    ]
+
+
+def test_compose_file_parses_and_runs_the_documented_commands():
+    compose = yaml.safe_load((DEPLOY / "docker-compose.yml").read_text())
+    services = compose["services"]
+    workers = [s for s in services if s.startswith("worker")]
+    assert "master" in services and len(workers) == 3
+    docs = documented_commands()
+    for name in ["master", *workers]:
+        command = services[name]["command"]
+        command = " ".join(command) if isinstance(command, list) else " ".join(command.split())
+        assert command in docs, f"{name}: {command!r} is not in docs/deploy.md"
+    assert (DEPLOY / "Dockerfile").exists()
+    dockerfile = (DEPLOY / "Dockerfile").read_text()
+    assert (
+        "pip install" in dockerfile and "evo-worker" in (DEPLOY / "docker-compose.yml").read_text()
+    )
