@@ -61,6 +61,8 @@ class Job:
     training_set: tuple[int, ...]
     #: per-environment values already known for this genome (front re-evaluation)
     known: dict[int, list[float]] = field(default_factory=dict)
+    #: extras (e.g. traces) of the known environments, for objectives that couple them
+    known_extras: dict[int, Any] = field(default_factory=dict)
     #: bar set: F x K fitness rows that stop the candidate when one dominates its bound
     bar: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     stoppable: bool = True

@@ -40,6 +40,9 @@ class Task(ABC):
 
     name: ClassVar[str]
     algorithm: ClassVar[str] = "pareto"
+    #: True when an objective couples environments (see :meth:`episode_in`): jobs then carry
+    #: the extras of known environments and results may correct their values.
+    couples_environments: ClassVar[bool] = False
     #: Task-specific config keys, on top of :data:`common.config.COMMON_FIELDS`.
     fields: ClassVar[dict[str, Field]] = {}
     #: Preset name -> key overrides. Must contain "paper", "small" and "tiny".
@@ -85,6 +88,33 @@ class Task(ABC):
     @abstractmethod
     def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
         """Simulate ``genome`` in ``env_id`` for ``steps_per_env`` steps, yielding H per step."""
+
+    def episode_in(
+        self,
+        genome: Any,
+        env_id: int,
+        rng: np.random.Generator,
+        training_set: Sequence[int],
+        done: Mapping[int, Any],
+    ) -> Episode:
+        """The episode with its context: the whole training set and the extras of every
+        environment already simulated for this genome (this evaluation's and known ones).
+
+        Tasks whose objectives couple environments (the arm's categorisation A) yield, per
+        step, the amount by which the bound falls once that step is known, with unknown terms
+        at their maximum; :meth:`finish_values` then restores the exact per-environment
+        values. Everything else just simulates ``env_id``.
+        """
+        return self.episode(genome, env_id, rng)
+
+    def finish_values(
+        self,
+        values: dict[int, list[float]],
+        extras: Mapping[int, Any],
+        training_set: Sequence[int],
+    ) -> dict[int, list[float]]:
+        """Exact per-environment values once every training environment is simulated."""
+        return values
 
     def render_frame(self, width: int, height: int) -> np.ndarray:
         """An RGB image (height x width x 3, uint8) of the current simulation state.

@@ -133,6 +133,13 @@ class ParetoShapingGA(SearchClock):
             envs=envs,
             training_set=tuple(self.training_set),
             known={env: member.values[env] for env in self.training_set if env not in envs},
+            known_extras={
+                env: member.extras[env]
+                for env in self.training_set
+                if env not in envs and env in member.extras
+            }
+            if self.task.couples_environments
+            else {},
             bar=self.front_matrix() if stoppable else np.zeros((0, len(self.task.objectives))),
             stoppable=stoppable,
             kind=kind,

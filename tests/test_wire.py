@@ -27,7 +27,7 @@ floats = st.floats(allow_nan=False, allow_infinity=False)
 @settings(max_examples=50, deadline=None)
 def test_job_round_trip_is_exact(genome, bar):
     bar_rows = np.array(bar[: len(bar) // 3 * 3]).reshape(-1, 3)
-    job = Job(7, 11, np.array(genome), 2, 1, (3, 1), (1, 3, 5), {5: [0.25, 0.5, 1.0]}, bar_rows)
+    job = Job(7, 11, np.array(genome), 2, 1, (3, 1), (1, 3, 5), {5: [0.25, 0.5, 1.0]}, bar=bar_rows)
     kind, body = decode(encode("job", "r1", job_to_wire(job, list(job.genome))), "r1")
     back = job_from_wire(body, np.asarray)
     assert kind == "job"

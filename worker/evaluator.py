@@ -112,7 +112,9 @@ def evaluate(
         const = other_envs_sum(env)
         sums = [0.0] * n_obj
         done = 0
-        episode = task.episode(job.genome, env, evaluation_rng(seed, job.genome_id, env))
+        done_extras = {**job.known_extras, **extras}
+        rng = evaluation_rng(seed, job.genome_id, env)
+        episode = task.episode_in(job.genome, env, rng, job.training_set, done_extras)
         finished = False
         try:
             while True:
@@ -158,6 +160,13 @@ def evaluate(
     if stopped is not None:
         u = bound_from_known({**job.known, **values}, partial, job.training_set, t, hmax)
         stopped = StopRecord(stopped.env, stopped.step, stopped.reason, [float(x) for x in u])
+    else:
+        # exact per-environment values: coupled objectives are re-attributed, and known
+        # environments whose values change with the training set come back corrected
+        finished = task.finish_values(
+            {**job.known, **values}, {**job.known_extras, **extras}, job.training_set
+        )
+        values = {e: v for e, v in finished.items() if e in in_order or v != job.known.get(e)}
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,

@@ -48,6 +48,12 @@ class WorkerStats:
     dropped_messages: int = 0
     busy_s: float = 0.0
     started: float = 0.0
+    first_job: float = 0.0  # perf_counter when the first job started evaluating
+    last_job: float = 0.0  # ... and when the last one's result was sent
+
+    @property
+    def active_s(self) -> float:
+        return self.last_job - self.first_job
 
 
 class Worker:
@@ -178,7 +184,11 @@ class Worker:
             self.keys.result, payload, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.stats.jobs += 1
-        self.stats.busy_s += time.perf_counter() - t0
+        t1 = time.perf_counter()
+        self.stats.busy_s += t1 - t0
+        if self.stats.first_job == 0.0:
+            self.stats.first_job = t0
+        self.stats.last_job = t1
 
     def _bar_source(self, job: Job) -> Callable[[], np.ndarray | None]:
         """Polled after every step: the newest front of the job's epoch and base, or None."""
@@ -245,7 +255,8 @@ def worker(
         jobs = w.run()
         wall = time.perf_counter() - w.stats.started
         print(
-            f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.1f} s of {wall:.1f} s, "
+            f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.3f} s of "
+            f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
             f"dropped messages {w.stats.dropped_messages}"
         )
 

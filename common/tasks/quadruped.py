@@ -107,7 +107,7 @@ class QuadrupedTask(Task):
             "steps_per_env": 200,
             "mutation_rate": 0.05,
             "thresholds": [0.2, 0.15, 0.2],
-            "budget.wall_s": 600.0,
+            "budget.wall_s": 300.0,
         },
         "tiny": {
             "population": 8,

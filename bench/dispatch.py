@@ -1,0 +1,125 @@
+"""Dispatch benchmark: master job throughput and worker utilisation over Zenoh on loopback.
+
+1. Trivial jobs (the synthetic test task, 1 step per evaluation, no shaping): end-to-end jobs/s
+   through a real master (this process) and real ``evo-worker`` processes.
+2. Quadruped jobs with 1 and 2 workers: genomes/s, and each worker's utilisation = time spent
+   evaluating / time between its first job and its last result.
+
+    python bench/dispatch.py        # prints the table of docs/performance.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+from common.zsession import Keys, session_config
+from master.embedded import free_loopback_port
+from master.run import resolve_spec
+from master.rundir import read_events
+from master.service import MasterService
+
+ROOT = Path(__file__).resolve().parent.parent
+WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
+
+
+def run(task: str, preset: str, sets: dict[str, str], workers: int, run_id: str) -> dict:
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(task, preset, "none", None, sets, seed=1)
+    env = {**os.environ, "PYTHONPATH": f"{ROOT / 'tests'}{os.pathsep}{ROOT}"}
+    with TemporaryDirectory() as tmp:
+        master = MasterService(
+            spec,
+            Path(tmp) / "run",
+            Keys(run_id),
+            session_config("peer", [endpoint], []),
+            show_progress=False,
+        )
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "worker.service",
+                    "--run-id",
+                    run_id,
+                    "--connect",
+                    endpoint,
+                    "--id",
+                    f"b{i}",
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                env=env,
+                text=True,
+            )
+            for i in range(workers)
+        ]
+        try:
+            summary = master.run()
+        finally:
+            master.close()
+        outs = [p.communicate(timeout=60)[0] for p in procs]
+        evals = [e for e in read_events(Path(tmp) / "run") if e["type"] == "evaluation"]
+    span = evals[-1]["master_wall_s"] - evals[0]["master_wall_s"]
+    stats = []
+    for out in outs:
+        m = WORKER_LINE.search(out)
+        if m:
+            stats.append({"jobs": int(m[1]), "busy_s": float(m[2]), "active_s": float(m[3])})
+    return {
+        "workers": workers,
+        "evaluations": summary["evaluations"],
+        "jobs_per_s": (len(evals) - 1) / span,
+        "utilisation": [s["busy_s"] / s["active_s"] for s in stats if s["active_s"] > 0],
+        "worker_jobs": [s["jobs"] for s in stats],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trivial-jobs", type=int, default=6000)
+    ap.add_argument("--quadruped-jobs", type=int, default=60)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    trivial_sets = {
+        "budget.evaluations": str(a.trivial_jobs),
+        "steps_per_env": "1",
+        "threshold": "1.0",
+        "population": "200",
+    }
+    quad_sets = {
+        "budget.evaluations": str(a.quadruped_jobs),
+        "steps_per_env": "1000",
+        "population": "40",
+        "thresholds": "0.9,0.9,0.9",
+    }
+    results = {"trivial": {}, "quadruped": {}}
+    for n in (1, 2):
+        t0 = time.perf_counter()
+        results["trivial"][n] = run("synthetic:SyntheticTask", "tiny", trivial_sets, n, f"bt{n}")
+        results["trivial"][n]["wall_s"] = time.perf_counter() - t0
+    for n in (1, 2):
+        results["quadruped"][n] = run("quadruped", "tiny", quad_sets, n, f"bq{n}")
+    if a.json:
+        print(json.dumps(results, indent=2))
+        return
+    print("| jobs | workers | jobs/s (end to end) | worker utilisation |")
+    print("|---|---|---|---|")
+    for kind in ("trivial", "quadruped"):
+        for n, r in results[kind].items():
+            util = ", ".join(f"{100 * u:.1f} %" for u in r["utilisation"])
+            print(f"| {kind} | {n} | {r['jobs_per_s']:.1f} | {util} |")
+    q1, q2 = results["quadruped"][1]["jobs_per_s"], results["quadruped"][2]["jobs_per_s"]
+    print(f"\nquadruped genomes/s scaling 1 -> 2 workers: {q2 / q1:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,572 @@
+"""Anthropomorphic arm with evolved hand morphology (Bongard 2011, III-A-2, Table I; SPEC 4.2).
+
+A fixed trunk, upper arm, forearm, hand and four fingers of three phalanges: 16 bodies, 18
+actuated DOF (shoulder 2, elbow 1, wrist 3, one per phalanx joint). Each genome carries, next to
+its CTRNN (18 motor + 3 hidden neurons, eq. 2), the length and radius of every phalanx and the
+angular spacing of neighbouring fingers, so the hand is rebuilt for every evaluation.
+
+Environments: six objects (Table I: two spheres, two cylinders, two cubes, 1 kg) at two
+positions, below-left and below-right of the hand; environment i holds object i // 2 on side
+i % 2. Objectives, any non-empty subset of (``objectives`` = "GAL" bits):
+
+- G (eq. 4): mean of the 12 range sensors;
+- A (eq. 5): active categorical perception over the hidden neurons' traces, normalised over the
+  training set (SPEC): terms toward environments with the same shape reward nearness, others
+  distance. A couples environments; see :meth:`ArmTask.episode_in` for how its bound keeps the
+  core's contract;
+- L (eq. 6): [any tactile sensor on] x shoulder lift, max(0, angle / 30 deg).
+
+Frames: z up; the trunk stands at the origin, the arm points along +x from the shoulder at the
+trunk's top. Choices are recorded in docs/tasks.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import pybullet as p
+
+from common.bound import Objective
+from common.config import Field
+from common.ctrnn import CTRNN, CTRNNShape
+from common.errors import BadInput
+from common.genome import BoxSpace, GeneBlock
+from common.sim import PhysicsSettings, Sim
+from common.task import Episode, Task
+
+DEG = math.pi / 180.0
+N_FINGERS = 3 + 1
+N_PHALANGES = 3 * N_FINGERS
+N_TACTILE = N_PHALANGES + 1  # every phalanx and the palm
+N_RAYS = N_PHALANGES
+N_SENSORS = N_TACTILE + N_RAYS + 1  # + shoulder proprioception
+N_MOTORS = 18
+N_HIDDEN = 3
+SHAPE = CTRNNShape(neurons=N_MOTORS + N_HIDDEN, sensors=N_SENSORS)
+
+TRUNK = (0.05, 2.0)  # radius, length
+UPPER_ARM = (0.1, 1.0)
+FOREARM = (0.1, 1.0)
+HAND_RADIUS = 0.25
+LIMB_MASS = 1.0
+FINGER_LATITUDE = 45 * DEG  # fingers leave the hand this far off the arm's axis
+RAY_RANGE = 0.5  # beyond the phalanx surface; short rays are cheap (notes)
+LIFT_RANGE = 30 * DEG
+
+# (name, shape, size): radius for spheres, (radius, length) for cylinders, side for cubes
+OBJECTS = (
+    ("large sphere", "sphere", 0.35),
+    ("large cylinder", "cylinder", (0.35, 0.7)),
+    ("large cube", "cube", 0.7),
+    ("small sphere", "sphere", 0.315),
+    ("small cylinder", "cylinder", (0.315, 0.63)),
+    ("small cube", "cube", 0.63),
+)
+N_ENVS = 2 * len(OBJECTS)
+OBJECT_X = 2.6  # below the fingers' base at rest (hand centre x = 2.25, fingers from 2.43)
+OBJECT_Y = 0.3  # "slightly to the left / right"
+
+# joints: shoulder sagittal (lift), shoulder coronal, elbow coronal, wrist x3, then fingers
+ARM_LIMITS = ((-30 * DEG, 30 * DEG),) * 6
+PHALANX_LIMITS = ((-90 * DEG, 90 * DEG), (-60 * DEG, 60 * DEG), (-60 * DEG, 60 * DEG))
+JOINT_LIMITS = ARM_LIMITS + PHALANX_LIMITS * N_FINGERS
+SHOULDER_LIFT_JOINT = 0
+
+OBJECTIVE_NAMES = ("G", "A", "L")
+ROBOT_GROUP, WORLD_GROUP = 2, 1
+
+
+def shape_of(env_id: int) -> str:
+    return OBJECTS[env_id // 2][1]
+
+
+def object_position(env_id: int) -> tuple[float, float]:
+    return OBJECT_X, OBJECT_Y if env_id % 2 == 0 else -OBJECT_Y
+
+
+@dataclass(frozen=True)
+class Morphology:
+    lengths: np.ndarray  # (12,) phalanx lengths, finger-major
+    radii: np.ndarray  # (12,)
+    azimuths: np.ndarray  # (4,) finger angles around the hand's vertical axis
+
+
+def category_terms(trace: np.ndarray, others: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Eq. 5's terms of one environment's hidden trace (t, 3) against others (m, t, 3).
+
+    ``same[n]``: environment n holds an object of the same shape. Returns (m, t) terms in [0, 1].
+    """
+    d = np.sqrt(np.sum((others - trace[None, :, :]) ** 2, axis=2)) / math.sqrt(N_HIDDEN)
+    return np.where(same[:, None], 1.0 - d, d)
+
+
+def categorisation_values(traces: Mapping[int, np.ndarray], training_set: Sequence[int]) -> dict:
+    """Exact per-environment A (eq. 5) over the training set, from every environment's trace."""
+    envs = list(training_set)
+    stack = np.stack([np.asarray(traces[e], dtype=np.float64) for e in envs])
+    out = {}
+    for a, env in enumerate(envs):
+        same = np.array([shape_of(env) == shape_of(n) for n in envs])
+        terms = category_terms(stack[a], stack, same)  # self term: d = 0, same shape -> 1
+        out[env] = float(np.sum(terms)) / (terms.shape[1] * len(envs))
+    return out
+
+
+class ArmTask(Task):
+    name: ClassVar[str] = "arm"
+    couples_environments: ClassVar[bool] = True
+    fields: ClassVar[dict[str, Field]] = {
+        "objectives": Field("bits", "111", None, None, "which of G, A, L to evolve (e.g. 101)"),
+        "thresholds": Field("floats", [0.85, 0.85, 0.85], 0.0, 1.0, "G, A, L success thresholds"),
+        "physics.dt": Field(float, 0.01, 1e-4, 0.05, "physics time step (s)"),
+        "physics.substeps": Field(int, 2, 1, 50, "physics steps per control step"),
+        "physics.solver_iterations": Field(int, 100, 1, 500, "solver iterations"),
+        "physics.dantzig": Field(bool, False, None, None, "Dantzig LCP solver (else PGS)"),
+        "robot.arm_force": Field(float, 800.0, 1.0, 1e5, "shoulder/elbow/wrist torque cap"),
+        "robot.finger_force": Field(float, 60.0, 0.1, 1e4, "phalanx joint torque cap"),
+        "robot.motor_gain": Field(float, 0.05, 0.001, 1.0, "position gain of the motors"),
+        "sensor_noise": Field(float, 0.01, 0.0, 0.5, "tactile flip probability per step"),
+        "ray_range": Field(float, RAY_RANGE, 0.01, 10.0, "range sensor reach beyond the surface"),
+    }
+    presets: ClassVar[dict[str, dict[str, Any]]] = {
+        "paper": {
+            "population": 200,
+            "steps_per_env": 1000,
+            "mutation_rate": 0.05,
+            "budget.cpu_s": 30 * 3600.0,
+        },
+        "small": {
+            "population": 30,
+            "steps_per_env": 100,
+            "mutation_rate": 0.05,
+            "thresholds": [0.3, 0.6, 0.3],
+            "budget.wall_s": 240.0,
+        },
+        "tiny": {
+            "population": 6,
+            "steps_per_env": 40,
+            "mutation_rate": 0.1,
+            "thresholds": [0.0, 0.5, 0.0],
+            "ray_range": 3.0,
+            "budget.evaluations": 60,
+        },
+    }
+
+    def __init__(self, config: Mapping[str, Any]) -> None:
+        super().__init__(config)
+        bits = str(config["objectives"])
+        if len(bits) != 3 or set(bits) - {"0", "1"} or "1" not in bits:
+            raise BadInput(f"config key 'objectives': {bits!r} is not one of 100, 010, ... 111")
+        self.selected = tuple(i for i, b in enumerate(bits) if b == "1")
+        thresholds = [float(x) for x in config["thresholds"]]
+        if len(thresholds) != 3:
+            raise BadInput("config key 'thresholds': the arm needs 3 values (G, A, L)")
+        self._thresholds = thresholds
+        self.physics = PhysicsSettings(
+            dt=float(config["physics.dt"]),
+            substeps=int(config["physics.substeps"]),
+            solver_iterations=int(config["physics.solver_iterations"]),
+            use_dantzig=bool(config["physics.dantzig"]),
+        )
+        self.arm_force = float(config["robot.arm_force"])
+        self.finger_force = float(config["robot.finger_force"])
+        self.gain = float(config["robot.motor_gain"])
+        self.flip_probability = float(config["sensor_noise"])
+        self.ray_range = float(config["ray_range"])
+        self.space = BoxSpace.of(
+            [
+                GeneBlock("phalanx_length", N_PHALANGES, 0.01, 0.6),
+                GeneBlock("phalanx_radius", N_PHALANGES, 0.015, 0.3),
+                GeneBlock("finger_spacing", N_FINGERS - 1, -math.pi, math.pi),
+                *SHAPE.gene_blocks(),
+            ]
+        )
+        self._n_morph = 2 * N_PHALANGES + N_FINGERS - 1
+        lo = np.array([lim[0] for lim in JOINT_LIMITS])
+        hi = np.array([lim[1] for lim in JOINT_LIMITS])
+        self._joint_lo, self._joint_span = lo, hi - lo
+        self._sim: Sim | None = None
+        self._robot = -1
+
+    # ---------------------------------------------------------------- declarations
+    @property
+    def objectives(self) -> tuple[Objective, ...]:
+        return tuple(Objective(OBJECTIVE_NAMES[k], 1.0, self._thresholds[k]) for k in self.selected)
+
+    @property
+    def environments(self) -> tuple[int, ...]:
+        return tuple(range(N_ENVS))
+
+    def random_genome(self, rng: np.random.Generator) -> np.ndarray:
+        return self.space.sample(rng)
+
+    def mutate(self, genome: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self.space.mutate(genome, rng, float(self.config["mutation_rate"]))
+
+    def morphology(self, genome: np.ndarray) -> Morphology:
+        s = self.space.slices()
+        spacing = genome[s["finger_spacing"]]
+        azimuths = np.concatenate([[0.0], np.cumsum(spacing)])
+        return Morphology(genome[s["phalanx_length"]], genome[s["phalanx_radius"]], azimuths)
+
+    def controller_genes(self, genome: np.ndarray) -> np.ndarray:
+        return np.asarray(genome[self._n_morph :])
+
+    # ---------------------------------------------------------------- the world
+    @property
+    def sim(self) -> Sim:
+        if self._sim is None:
+            self._sim = Sim(self.physics)
+        return self._sim
+
+    def close(self) -> None:
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None
+
+    def build(self, genome: np.ndarray, env_id: int, visual: bool = False) -> tuple[int, int, Any]:
+        sim = self.sim
+        sim.reset()
+        cid = sim.cid
+        plane = sim.ground(1.0)
+        p.setCollisionFilterGroupMask(plane, -1, WORLD_GROUP, -1, physicsClientId=cid)
+        robot, layout = build_arm(cid, self.morphology(genome), visual, self.ray_range)
+        obj = build_object(cid, env_id, visual)
+        self._robot = robot
+        return robot, obj, layout
+
+    # ---------------------------------------------------------------- simulation
+    def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
+        return self.episode_in(genome, env_id, rng, (env_id,), {})
+
+    def episode_in(
+        self,
+        genome: np.ndarray,
+        env_id: int,
+        rng: np.random.Generator,
+        training_set: Sequence[int],
+        done: Mapping[int, Any],
+    ) -> Episode:
+        """Simulate; for A yield how far the bound falls once each step is known.
+
+        With the pairwise terms of eq. 5 over ordered pairs of training environments, unknown
+        terms count at 1. Step j of environment m turns the pairs (m, n) and (n, m) for every
+        environment n already simulated into their true terms (the self term is 1), so the
+        yielded value is 1 - (2 / |TS|) sum_n (1 - term(m, n, j)) <= 1: the bound falls, and
+        after the last step the mean over environments is exactly the mean of eq. 5's A.
+        :meth:`finish_values` then gives each environment its own exact A.
+        """
+        robot, obj, layout = self.build(genome, env_id, self.visual)
+        earlier = [n for n in done if n != env_id and n in training_set]
+        traces = (
+            np.stack([np.asarray(done[n]["hidden"], dtype=np.float64) for n in earlier])
+            if earlier
+            else np.zeros((0, self.steps_per_env, N_HIDDEN))
+        )
+        same = np.array([shape_of(n) == shape_of(env_id) for n in earlier], dtype=bool)
+        weight = 2.0 / len(training_set)
+        return self._run(robot, obj, layout, genome, rng, traces, same, weight)
+
+    def _run(
+        self,
+        robot: int,
+        obj: int,
+        layout: Any,
+        genome: np.ndarray,
+        rng: np.random.Generator,
+        traces: np.ndarray,
+        same: np.ndarray,
+        weight: float,
+    ) -> Episode:
+        cid = self.sim.cid
+        t = self.steps_per_env
+        net = CTRNN(SHAPE, self.controller_genes(genome), self.physics.control_dt)
+        flips = (rng.random((t, N_TACTILE)) < self.flip_probability).tolist()
+        joints = layout.joints
+        forces = [self.arm_force] * 6 + [self.finger_force] * N_PHALANGES
+        gains = [self.gain] * N_MOTORS
+        lo, span = self._joint_lo, self._joint_span
+        tactile_links = layout.tactile_links
+        hidden = np.zeros((t, N_HIDDEN))
+        selected = self.selected
+        sensors = np.zeros(N_SENSORS)
+        inv_sqrt3 = 1.0 / math.sqrt(N_HIDDEN)
+        has_earlier = traces.shape[0] > 0
+        for j in range(t):
+            touching, ranges = sense(cid, robot, obj, layout)
+            # tactile readings, each flipped with the noise probability
+            flip = flips[j]
+            any_touch = False
+            for k, link in enumerate(tactile_links):
+                on = (link in touching) != flip[k]
+                sensors[k] = 1.0 if on else 0.0
+                any_touch = any_touch or on
+            sensors[N_TACTILE : N_TACTILE + N_RAYS] = ranges
+            g = sum(ranges) / N_RAYS
+            lift = p.getJointState(robot, joints[SHOULDER_LIFT_JOINT], physicsClientId=cid)[0]
+            sensors[-1] = lift / LIFT_RANGE
+            out = net.step(sensors)
+            y = out[N_MOTORS:]
+            hidden[j] = y
+            if has_earlier:
+                d = np.sqrt(np.sum((traces[:, j, :] - y) ** 2, axis=1)) * inv_sqrt3
+                terms = np.where(same, 1.0 - d, d)
+                a_value = 1.0 - weight * float(np.sum(1.0 - terms))
+            else:
+                a_value = 1.0
+            l_value = max(0.0, lift / LIFT_RANGE) if any_touch else 0.0
+            full = (g, a_value, min(1.0, l_value))
+            desired = (lo + out[:N_MOTORS] * span).tolist()
+            p.setJointMotorControlArray(
+                robot,
+                joints,
+                p.POSITION_CONTROL,
+                targetPositions=desired,
+                forces=forces,
+                positionGains=gains,
+                physicsClientId=cid,
+            )
+            p.stepSimulation(physicsClientId=cid)
+            yield tuple(full[k] for k in selected)
+        return {"hidden": hidden}
+
+    def finish_values(
+        self,
+        values: dict[int, list[float]],
+        extras: Mapping[int, Any],
+        training_set: Sequence[int],
+    ) -> dict[int, list[float]]:
+        if 1 not in self.selected:
+            return values
+        position = self.selected.index(1)
+        exact = categorisation_values({e: extras[e]["hidden"] for e in training_set}, training_set)
+        out = {}
+        for env, v in values.items():
+            row = list(v)
+            if env in exact:
+                row[position] = exact[env]
+            out[env] = row
+        return out
+
+    def render_frame(self, width: int, height: int) -> np.ndarray:
+        cid = self.sim.cid
+        view = p.computeViewMatrixFromYawPitchRoll(
+            (1.6, 0.0, 1.0), 4.5, 60.0, -20.0, 0.0, 2, physicsClientId=cid
+        )
+        proj = p.computeProjectionMatrixFOV(60.0, width / height, 0.1, 100.0, physicsClientId=cid)
+        _, _, rgba, _, _ = p.getCameraImage(
+            width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=cid
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
+
+
+@dataclass(frozen=True)
+class ArmLayout:
+    joints: list[int]  # motor order: the 18 actuated joints
+    tactile_links: list[int]  # 12 phalanges then the palm
+    phalanx_links: list[int]
+    ray_local: np.ndarray
+
+
+def sense(cid: int, robot: int, obj: int, layout: ArmLayout) -> tuple[set[int], list[float]]:
+    """Links touching the object, and the 12 range values: 1 - hit fraction of a short ray
+    from each phalanx's inner side when it hits anything but the robot (the object or the
+    ground: the robot's own links are in a collision group the rays do not see), else 0."""
+    touching = {c[3] for c in p.getContactPoints(robot, obj, physicsClientId=cid)}
+    states = p.getLinkStates(robot, layout.phalanx_links, physicsClientId=cid)
+    starts, ends = [], []
+    for k, st in enumerate(states):
+        pos, orn = st[0], st[1]
+        a, b = layout.ray_local[k]
+        starts.append(p.multiplyTransforms(pos, orn, a, (0, 0, 0, 1))[0])
+        ends.append(p.multiplyTransforms(pos, orn, b, (0, 0, 0, 1))[0])
+    hits = p.rayTestBatch(starts, ends, collisionFilterMask=WORLD_GROUP, physicsClientId=cid)
+    ranges = [1.0 - hit[2] if hit[0] >= 0 else 0.0 for hit in hits]
+    return touching, ranges
+
+
+def _quat_z_to_x() -> tuple[float, ...]:
+    return tuple(p.getQuaternionFromEuler((0.0, math.pi / 2, 0.0)))
+
+
+def build_arm(
+    cid: int, morph: Morphology, visual: bool, ray_range: float = RAY_RANGE
+) -> tuple[int, ArmLayout]:
+    """The arm as one multibody with a fixed trunk base; link frames sit at the joints."""
+    masses, shapes, visuals, positions, com, parents, axes = [], [], [], [], [], [], []
+    along_x = _quat_z_to_x()
+
+    def vis(kind: int, **kw: Any) -> int:
+        if not visual:
+            return -1
+        return p.createVisualShape(kind, rgbaColor=(0.8, 0.6, 0.4, 1), physicsClientId=cid, **kw)
+
+    def link(mass, shape, vshape, pos, inertial, parent, axis) -> int:
+        masses.append(mass)
+        shapes.append(shape)
+        visuals.append(vshape)
+        positions.append(pos)
+        com.append(inertial)
+        parents.append(parent)
+        axes.append(axis)
+        return len(masses)  # pybullet's parent index of this link (the base is 0)
+
+    def limb(radius: float, length: float) -> tuple[int, int]:
+        off = (length / 2, 0.0, 0.0)
+        shape = p.createCollisionShape(
+            p.GEOM_CAPSULE,
+            radius=radius,
+            height=length,
+            collisionFramePosition=off,
+            collisionFrameOrientation=along_x,
+            physicsClientId=cid,
+        )
+        v = vis(
+            p.GEOM_CAPSULE,
+            radius=radius,
+            length=length,
+            visualFramePosition=off,
+            visualFrameOrientation=along_x,
+        )
+        return shape, v
+
+    dummy = 0.01
+    tr_r, tr_l = TRUNK
+    trunk_shape = p.createCollisionShape(
+        p.GEOM_CYLINDER, radius=tr_r, height=tr_l, physicsClientId=cid
+    )
+    trunk_vis = vis(p.GEOM_CYLINDER, radius=tr_r, length=tr_l)
+    lift_axis = (0.0, -1.0, 0.0)  # positive angle raises the arm
+    yaw_axis = (0.0, 0.0, 1.0)
+    roll_axis = (1.0, 0.0, 0.0)
+    # shoulder: sagittal (lift) then coronal (horizontal swing), at the trunk's top
+    sh = link(dummy, -1, -1, (0, 0, tr_l / 2), (0, 0, 0), 0, lift_axis)
+    ua_shape, ua_vis = limb(*UPPER_ARM)
+    upper = link(LIMB_MASS, ua_shape, ua_vis, (0, 0, 0), (UPPER_ARM[1] / 2, 0, 0), sh, yaw_axis)
+    fa_shape, fa_vis = limb(*FOREARM)
+    fore = link(
+        LIMB_MASS,
+        fa_shape,
+        fa_vis,
+        (UPPER_ARM[1], 0, 0),
+        (FOREARM[1] / 2, 0, 0),
+        upper,
+        yaw_axis,
+    )
+    w1 = link(dummy, -1, -1, (FOREARM[1], 0, 0), (0, 0, 0), fore, lift_axis)
+    w2 = link(dummy, -1, -1, (0, 0, 0), (0, 0, 0), w1, yaw_axis)
+    hand_off = (HAND_RADIUS, 0.0, 0.0)
+    hand_shape = p.createCollisionShape(
+        p.GEOM_SPHERE, radius=HAND_RADIUS, collisionFramePosition=hand_off, physicsClientId=cid
+    )
+    hand_vis = vis(p.GEOM_SPHERE, radius=HAND_RADIUS, visualFramePosition=hand_off)
+    hand = link(LIMB_MASS, hand_shape, hand_vis, (0, 0, 0), hand_off, w2, roll_axis)
+
+    phalanx_links: list[int] = []
+    ray_local = []
+    for f in range(N_FINGERS):
+        # fingers leave the hand's front around the arm's long axis (x) and point along it;
+        # phi is the finger's angle around that axis, and curling moves it toward the axis
+        phi = float(morph.azimuths[f])
+        radial = (0.0, math.cos(phi), math.sin(phi))
+        curl_axis = (0.0, math.sin(phi), -math.cos(phi))  # positive angle curls inward
+        s, c = math.sin(FINGER_LATITUDE), math.cos(FINGER_LATITUDE)
+        attach = (
+            HAND_RADIUS + HAND_RADIUS * c,
+            HAND_RADIUS * s * radial[1],
+            HAND_RADIUS * s * radial[2],
+        )
+        parent, pos = hand, attach
+        for k in range(3):
+            i = 3 * f + k
+            length, radius = float(morph.lengths[i]), float(morph.radii[i])
+            off = (length / 2, 0.0, 0.0)
+            shape = p.createCollisionShape(
+                p.GEOM_CAPSULE,
+                radius=radius,
+                height=length,
+                collisionFramePosition=off,
+                collisionFrameOrientation=along_x,
+                physicsClientId=cid,
+            )
+            v = vis(
+                p.GEOM_CAPSULE,
+                radius=radius,
+                length=length,
+                visualFramePosition=off,
+                visualFrameOrientation=along_x,
+            )
+            parent = link(LIMB_MASS, shape, v, pos, off, parent, curl_axis)
+            phalanx_links.append(len(masses) - 1)
+            inward = -np.array(radial)
+            ray_local.append((tuple(inward * radius), tuple(inward * (radius + ray_range))))
+            pos = (length, 0.0, 0.0)
+
+    n = len(masses)
+    robot = p.createMultiBody(
+        baseMass=0.0,
+        baseCollisionShapeIndex=trunk_shape,
+        baseVisualShapeIndex=trunk_vis,
+        basePosition=(0, 0, tr_l / 2),
+        linkMasses=masses,
+        linkCollisionShapeIndices=shapes,
+        linkVisualShapeIndices=visuals,
+        linkPositions=positions,
+        linkOrientations=[(0, 0, 0, 1)] * n,
+        linkInertialFramePositions=com,
+        linkInertialFrameOrientations=[(0, 0, 0, 1)] * n,
+        linkParentIndices=parents,
+        linkJointTypes=[p.JOINT_REVOLUTE] * n,
+        linkJointAxis=axes,
+        physicsClientId=cid,
+    )
+    for j in range(n):
+        lo, hi = JOINT_LIMITS[j]
+        kw: dict[str, Any] = {"jointLowerLimit": lo, "jointUpperLimit": hi}
+        if masses[j] == dummy:
+            kw["localInertiaDiagonal"] = (1e-4, 1e-4, 1e-4)
+        p.changeDynamics(robot, j, physicsClientId=cid, **kw)
+    for j in range(-1, n):
+        p.setCollisionFilterGroupMask(robot, j, ROBOT_GROUP, WORLD_GROUP, physicsClientId=cid)
+    p.setJointMotorControlArray(
+        robot, list(range(n)), p.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=cid
+    )
+    layout = ArmLayout(
+        joints=list(range(n)),
+        tactile_links=[*phalanx_links, hand - 1],
+        phalanx_links=phalanx_links,
+        ray_local=np.array(ray_local),
+    )
+    return robot, layout
+
+
+def build_object(cid: int, env_id: int, visual: bool) -> int:
+    _, kind, size = OBJECTS[env_id // 2]
+    x, y = object_position(env_id)
+    if kind == "sphere":
+        shape = p.createCollisionShape(p.GEOM_SPHERE, radius=size, physicsClientId=cid)
+        v = p.createVisualShape(p.GEOM_SPHERE, radius=size, physicsClientId=cid) if visual else -1
+        z = size
+    elif kind == "cylinder":
+        r, length = size
+        shape = p.createCollisionShape(
+            p.GEOM_CYLINDER, radius=r, height=length, physicsClientId=cid
+        )
+        v = (
+            p.createVisualShape(p.GEOM_CYLINDER, radius=r, length=length, physicsClientId=cid)
+            if visual
+            else -1
+        )
+        z = length / 2
+    else:
+        half = (size / 2,) * 3
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        v = p.createVisualShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid) if visual else -1
+        z = size / 2
+    obj = p.createMultiBody(1.0, shape, v, basePosition=(x, y, z), physicsClientId=cid)
+    p.setCollisionFilterGroupMask(obj, -1, WORLD_GROUP, -1, physicsClientId=cid)
+    return obj
