@@ -27,6 +27,7 @@ from master.rundir import read_events
 from master.service import MasterService
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))  # the synthetic task used for trivial jobs
 WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
 
 

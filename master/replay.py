@@ -75,27 +75,39 @@ def replay(
     entry = choose(_read(Path(run_dir) / BEST), genome_id)
     genome = task.decode_genome(entry["genome"])
     logged = {int(k): [float(x) for x in v] for k, v in (entry.get("values") or {}).items()}
-    if env is not None:
-        if env not in task.environments:
-            raise BadInput(f"--env {env}: task {task.name} has environments {task.environments}")
-        envs = [env]
-    else:
-        envs = sorted(logged) or [task.environments[0]]
+    if env is not None and env not in task.environments:
+        raise BadInput(f"--env {env}: task {task.name} has environments {task.environments}")
+    # every logged environment is simulated (objectives may couple them); frames of --env only
+    envs = sorted(logged) or [env if env is not None else task.environments[0]]
+    if env is not None and env not in envs:
+        envs.append(env)
     seed = int(stored["config"]["seed"])
     task.visual = gif is not None
     every = frame_every or max(1, task.steps_per_env // 100)
     frames: list[np.ndarray] = []
     values: dict[int, list[float]] = {}
+    extras: dict[int, Any] = {}
     try:
         for e in envs:
-            sums = np.zeros(len(task.objectives)).tolist()
-            episode = task.episode(genome, e, evaluation_rng(seed, entry["genome_id"], e))
-            for step, h in enumerate(episode):
+            sums = [0.0] * len(task.objectives)
+            rng = evaluation_rng(seed, entry["genome_id"], e)
+            episode = task.episode_in(genome, e, rng, tuple(envs), dict(extras))
+            render = gif is not None and (env is None or e == env)
+            step = 0
+            while True:
+                try:
+                    h = next(episode)
+                except StopIteration as end_of_episode:
+                    if end_of_episode.value is not None:
+                        extras[e] = end_of_episode.value
+                    break
                 for k, x in enumerate(h):
                     sums[k] += x
-                if gif is not None and step % every == 0:
+                if render and step % every == 0:
                     frames.append(task.render_frame(*size))
+                step += 1
             values[e] = [env_value(s, task.steps_per_env) for s in sums]
+        values = task.finish_values(values, extras, tuple(envs))
     finally:
         task.close()
     if gif is not None:

@@ -22,10 +22,12 @@ from common.task import Task
 
 
 def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
-    """Bare stepping of the task's robot with fixed motor targets."""
+    """Bare stepping of the task's robot (a random body where it evolves) with fixed motor
+    targets, the same physics settings and the same rebuild per episode."""
+    rng = master_rng(1)
     total, elapsed = 0, 0.0
     for _ in range(episodes):
-        robot, _ = task.build(env_id)
+        robot = task.build(env_id, genome=task.random_genome(rng))[0]
         cid = task.sim.cid
         joints = list(range(p.getNumJoints(robot, physicsClientId=cid)))
         p.setJointMotorControlArray(
@@ -33,7 +35,7 @@ def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
             joints,
             p.POSITION_CONTROL,
             targetPositions=[0.1] * len(joints),
-            forces=[task.body.motor_force] * len(joints),
+            forces=task.motor_forces(),
             physicsClientId=cid,
         )
         t0 = time.perf_counter()
@@ -44,8 +46,14 @@ def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
     return total / elapsed
 
 
-def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> float:
-    """The evaluator's full per-step loop, one environment per job."""
+def evaluator_steps_per_s(
+    task: Task, episodes: int, front_size: int = 20
+) -> tuple[float, float]:
+    """The evaluator's full per-step loop, one environment per job.
+
+    Returns (steps/s of the whole loop, steps/s of the stepSimulation calls inside it): the
+    second is raw physics of the very same motion, measured by timing each physics call.
+    """
     from worker.evaluator import evaluate
 
     rng = master_rng(0)
@@ -53,19 +61,42 @@ def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> fl
     # a realistic front: members spread below the reachable maximum, never dominating u
     bar = rng.uniform(0.0, 0.3, size=(front_size, n_obj))
     total, elapsed = 0, 0.0
-    for i in range(episodes):
-        job = Job(i, i, task.random_genome(rng), 0, 0, (0,), (0,), bar=bar)
-        result = evaluate(task, job, 0, Stopping.parse("both"))
-        total += result.steps_simulated
-        elapsed += result.wall_s
-    return total / elapsed
+    in_physics = [0.0]
+    step = p.stepSimulation
+    clock = time.perf_counter
+
+    def timed_step(*args: Any, **kwargs: Any) -> Any:
+        t0 = clock()
+        out = step(*args, **kwargs)
+        in_physics[0] += clock() - t0
+        return out
+
+    p.stepSimulation = timed_step
+    try:
+        for i in range(episodes):
+            job = Job(i, i, task.random_genome(rng), 0, 0, (0,), (0,), bar=bar)
+            result = evaluate(task, job, 0, Stopping.parse("both"))
+            total += result.steps_simulated
+            elapsed += result.wall_s
+    finally:
+        p.stepSimulation = step
+    return total / elapsed, total / in_physics[0]
 
 
 def bench(task: Task, episodes: int = 10) -> dict[str, float]:
-    # interleave to share the machine's noise between the two measurements
-    raw, full = [], []
-    for _ in range(3):
+    """``cost_ratio``: evaluator against bare stepping with fixed targets (the issue's
+    definition); ``overhead_ratio``: against the physics of the same motion inside it."""
+    raw, full, same_motion = [], [], []
+    for _ in range(3):  # interleaved to share the machine's noise
         raw.append(raw_steps_per_s(task, max(1, episodes // 3)))
-        full.append(evaluator_steps_per_s(task, max(1, episodes // 3)))
-    r, f = float(np.median(raw)), float(np.median(full))
-    return {"raw_steps_per_s": r, "evaluator_steps_per_s": f, "cost_ratio": r / f}
+        f, phys = evaluator_steps_per_s(task, max(1, episodes // 3))
+        full.append(f)
+        same_motion.append(phys)
+    r, f, m = (float(np.median(x)) for x in (raw, full, same_motion))
+    return {
+        "raw_steps_per_s": r,
+        "evaluator_steps_per_s": f,
+        "cost_ratio": r / f,
+        "same_motion_physics_steps_per_s": m,
+        "overhead_ratio": m / f,
+    }

@@ -56,6 +56,10 @@ LIMB_MASS = 1.0
 FINGER_LATITUDE = 45 * DEG  # fingers leave the hand this far off the arm's axis
 RAY_RANGE = 0.5  # beyond the phalanx surface; short rays are cheap (notes)
 LIFT_RANGE = 30 * DEG
+# the links that only carry a second or third DOF: light, but not so light that the solver
+# struggles with the 13 kg hand hanging from them (0.01 kg gave 6 deg wrist overshoot)
+DUMMY_MASS = 0.1
+DUMMY_INERTIA = 1e-3
 
 # (name, shape, size): radius for spheres, (radius, length) for cylinders, side for cubes
 OBJECTS = (
@@ -104,6 +108,21 @@ def category_terms(trace: np.ndarray, others: np.ndarray, same: np.ndarray) -> n
     return np.where(same[:, None], 1.0 - d, d)
 
 
+def categorisation_step(
+    y: np.ndarray, earlier: np.ndarray, same: np.ndarray, training_set_size: int
+) -> float:
+    """The A value yielded at one step: 1 - (2 / |TS|) sum_n (1 - term(m, n, j)) over the
+    environments ``earlier`` (rows: their hidden values at this step) already simulated.
+
+    Knowing step j of environment m fixes the ordered pairs (m, n) and (n, m); until then the
+    bound counts them at 1. So this is how far the bound's A falls, in units of one step."""
+    if earlier.shape[0] == 0:
+        return 1.0
+    d = np.sqrt(np.sum((earlier - y) ** 2, axis=1)) / math.sqrt(N_HIDDEN)
+    terms = np.where(same, 1.0 - d, d)
+    return 1.0 - 2.0 / training_set_size * float(np.sum(1.0 - terms))
+
+
 def categorisation_values(traces: Mapping[int, np.ndarray], training_set: Sequence[int]) -> dict:
     """Exact per-environment A (eq. 5) over the training set, from every environment's trace."""
     envs = list(training_set)
@@ -126,7 +145,9 @@ class ArmTask(Task):
         "physics.substeps": Field(int, 2, 1, 50, "physics steps per control step"),
         "physics.solver_iterations": Field(int, 100, 1, 500, "solver iterations"),
         "physics.dantzig": Field(bool, False, None, None, "Dantzig LCP solver (else PGS)"),
-        "robot.arm_force": Field(float, 800.0, 1.0, 1e5, "shoulder/elbow/wrist torque cap"),
+        "robot.arm_force": Field(
+            float, 800.0, 1.0, 1e5, "shoulder torque cap (elbow 3/4, wrist 1/4)"
+        ),
         "robot.finger_force": Field(float, 60.0, 0.1, 1e4, "phalanx joint torque cap"),
         "robot.motor_gain": Field(float, 0.05, 0.001, 1.0, "position gain of the motors"),
         "sensor_noise": Field(float, 0.01, 0.0, 0.5, "tactile flip probability per step"),
@@ -228,7 +249,18 @@ class ArmTask(Task):
             self._sim.close()
             self._sim = None
 
-    def build(self, genome: np.ndarray, env_id: int, visual: bool = False) -> tuple[int, int, Any]:
+    def motor_forces(self) -> list[float]:
+        """Torque caps: the shoulder carries the whole arm (~13 kg of hand at 2.5 m), the
+        wrist only the hand; a wrist as strong as the shoulder slams into its limits."""
+        a = self.arm_force
+        return [a, a, 0.75 * a, 0.25 * a, 0.25 * a, 0.25 * a] + [self.finger_force] * N_PHALANGES
+
+    def build(
+        self, env_id: int, visual: bool = False, genome: np.ndarray | None = None
+    ) -> tuple[int, int, Any]:
+        """Reset the world and build ground, this genome's arm and the object of ``env_id``."""
+        if genome is None:
+            raise ValueError("the arm's body depends on the genome: pass genome=")
         sim = self.sim
         sim.reset()
         cid = sim.cid
@@ -260,7 +292,7 @@ class ArmTask(Task):
         after the last step the mean over environments is exactly the mean of eq. 5's A.
         :meth:`finish_values` then gives each environment its own exact A.
         """
-        robot, obj, layout = self.build(genome, env_id, self.visual)
+        robot, obj, layout = self.build(env_id, self.visual, genome)
         earlier = [n for n in done if n != env_id and n in training_set]
         traces = (
             np.stack([np.asarray(done[n]["hidden"], dtype=np.float64) for n in earlier])
@@ -268,8 +300,7 @@ class ArmTask(Task):
             else np.zeros((0, self.steps_per_env, N_HIDDEN))
         )
         same = np.array([shape_of(n) == shape_of(env_id) for n in earlier], dtype=bool)
-        weight = 2.0 / len(training_set)
-        return self._run(robot, obj, layout, genome, rng, traces, same, weight)
+        return self._run(robot, obj, layout, genome, rng, traces, same, len(training_set))
 
     def _run(
         self,
@@ -280,22 +311,20 @@ class ArmTask(Task):
         rng: np.random.Generator,
         traces: np.ndarray,
         same: np.ndarray,
-        weight: float,
+        n_training: int,
     ) -> Episode:
         cid = self.sim.cid
         t = self.steps_per_env
         net = CTRNN(SHAPE, self.controller_genes(genome), self.physics.control_dt)
         flips = (rng.random((t, N_TACTILE)) < self.flip_probability).tolist()
         joints = layout.joints
-        forces = [self.arm_force] * 6 + [self.finger_force] * N_PHALANGES
+        forces = self.motor_forces()
         gains = [self.gain] * N_MOTORS
         lo, span = self._joint_lo, self._joint_span
         tactile_links = layout.tactile_links
         hidden = np.zeros((t, N_HIDDEN))
         selected = self.selected
         sensors = np.zeros(N_SENSORS)
-        inv_sqrt3 = 1.0 / math.sqrt(N_HIDDEN)
-        has_earlier = traces.shape[0] > 0
         for j in range(t):
             touching, ranges = sense(cid, robot, obj, layout)
             # tactile readings, each flipped with the noise probability
@@ -312,12 +341,7 @@ class ArmTask(Task):
             out = net.step(sensors)
             y = out[N_MOTORS:]
             hidden[j] = y
-            if has_earlier:
-                d = np.sqrt(np.sum((traces[:, j, :] - y) ** 2, axis=1)) * inv_sqrt3
-                terms = np.where(same, 1.0 - d, d)
-                a_value = 1.0 - weight * float(np.sum(1.0 - terms))
-            else:
-                a_value = 1.0
+            a_value = categorisation_step(y, traces[:, j, :], same, n_training)
             l_value = max(0.0, lift / LIFT_RANGE) if any_touch else 0.0
             full = (g, a_value, min(1.0, l_value))
             desired = (lo + out[:N_MOTORS] * span).tolist()
@@ -434,7 +458,7 @@ def build_arm(
         )
         return shape, v
 
-    dummy = 0.01
+    dummy = DUMMY_MASS
     tr_r, tr_l = TRUNK
     trunk_shape = p.createCollisionShape(
         p.GEOM_CYLINDER, radius=tr_r, height=tr_l, physicsClientId=cid
@@ -528,7 +552,7 @@ def build_arm(
         lo, hi = JOINT_LIMITS[j]
         kw: dict[str, Any] = {"jointLowerLimit": lo, "jointUpperLimit": hi}
         if masses[j] == dummy:
-            kw["localInertiaDiagonal"] = (1e-4, 1e-4, 1e-4)
+            kw["localInertiaDiagonal"] = (DUMMY_INERTIA,) * 3
         p.changeDynamics(robot, j, physicsClientId=cid, **kw)
     for j in range(-1, n):
         p.setCollisionFilterGroupMask(robot, j, ROBOT_GROUP, WORLD_GROUP, physicsClientId=cid)

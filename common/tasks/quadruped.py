@@ -172,8 +172,14 @@ class QuadrupedTask(Task):
             self._sim.close()
             self._sim = None
 
-    def build(self, env_id: int, visual: bool = False) -> tuple[int, int]:
-        """Reset the world and build ground, robot and target; returns (robot, target)."""
+    def motor_forces(self) -> list[float]:
+        return [self.body.motor_force] * len(JOINT_NAMES)
+
+    def build(
+        self, env_id: int, visual: bool = False, genome: np.ndarray | None = None
+    ) -> tuple[int, int]:
+        """Reset the world and build ground, robot and target; returns (robot, target).
+        (The body does not depend on the genome.)"""
         sim = self.sim
         sim.reset()
         cid = sim.cid
