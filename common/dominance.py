@@ -52,6 +52,7 @@ class Front:
 
     def __init__(self) -> None:
         self._members: dict[int, np.ndarray] = {}
+        self._cache: tuple[list[int], np.ndarray] | None = None  # sorted keys and matrix
 
     def __len__(self) -> int:
         return len(self._members)
@@ -59,41 +60,55 @@ class Front:
     def __contains__(self, key: int) -> bool:
         return key in self._members
 
+    def _sorted(self) -> tuple[list[int], np.ndarray]:
+        # the master asks for these once per job; members change far less often
+        if self._cache is None:
+            keys = sorted(self._members)
+            matrix = np.vstack([self._members[k] for k in keys]) if keys else np.zeros((0, 0))
+            self._cache = (keys, matrix)
+        return self._cache
+
     def sorted_keys(self) -> list[int]:
         """Member keys in ascending order: the canonical order for random choices."""
-        return sorted(self._members)
+        return list(self._sorted()[0])
 
     def fitness_of(self, key: int) -> np.ndarray:
         return self._members[key]
 
     def matrix(self) -> np.ndarray:
         """Members' fitness as an F x K array in key order (empty 0 x 0 when empty)."""
-        keys = self.sorted_keys()
-        if not keys:
-            return np.zeros((0, 0))
-        return np.vstack([self._members[k] for k in keys])
+        return self._sorted()[1].copy()
 
     def is_dominated(self, f: np.ndarray) -> bool:
-        return any(dominates(m, f) for m in self._members.values())
+        keys, matrix = self._sorted()
+        return bool(keys) and bool(np.any(np.all(matrix > f, axis=1)))
 
     def insert(self, key: int, f: np.ndarray) -> tuple[bool, list[int]]:
         """Offer a fully evaluated point. Returns (joined, evicted keys)."""
         f = np.asarray(f, dtype=np.float64)
         if self.is_dominated(f):
             return False, []
-        evicted = sorted(k for k, m in self._members.items() if dominates(f, m))
+        keys, matrix = self._sorted()
+        evicted = (
+            [k for k, gone in zip(keys, np.all(f > matrix, axis=1), strict=True) if gone]
+            if keys
+            else []
+        )
         for k in evicted:
             del self._members[k]
         self._members[key] = f
+        self._cache = None
         return True, evicted
 
     def remove(self, key: int) -> None:
-        self._members.pop(key, None)
+        if self._members.pop(key, None) is not None:
+            self._cache = None
 
     def rebuild(self, points: Iterable[tuple[int, np.ndarray]]) -> None:
         """Replace the front by the non-dominated subset of ``points``."""
         items = [(k, np.asarray(f, dtype=np.float64)) for k, f in points]
         self._members = {}
+        self._cache = None
         if not items:
             return
         mask = non_dominated_mask(np.vstack([f for _, f in items]))

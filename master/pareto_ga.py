@@ -170,7 +170,12 @@ class ParetoShapingGA(SearchClock):
         if not front:
             return None
         parent = self.population[front[int(self.rng.integers(len(front)))]]
-        pool = [m.slot for m in self.population if self._overwritable(m)]
+        front_set = set(front)
+        pool = [
+            m.slot
+            for m in self.population
+            if m.state in (STOPPED, STALE) or (m.state == FULL and m.slot not in front_set)
+        ]  # the overwritable members, in slot order (inlined: this runs once per job)
         if pool:
             slot = pool[int(self.rng.integers(len(pool)))]
         else:
@@ -187,11 +192,6 @@ class ParetoShapingGA(SearchClock):
         child = self._new_member(slot, self.task.mutate(parent.genome, self.rng), parent.genome_id)
         self.population[slot] = child
         return self._job(child, "child", order, stoppable=True)
-
-    def _overwritable(self, member: Member) -> bool:
-        if member.state in (STOPPED, STALE):
-            return True
-        return member.state == FULL and member.slot not in self.front
 
     def _retry(self, old: Job) -> Job:
         member = self.population[self._slot_of_job[old.job_id]]

@@ -62,9 +62,10 @@ def test_every_job_is_evaluated_exactly_once(tmp_path):
     assert len(accepted) == len(set(accepted)) == 150
     assert summary["requeued_jobs"] == 0 and summary["dropped_messages"] == 0
     # beyond the accepted ones, workers only did re-evaluations of void stops, results the
-    # search dropped, and at most one job each still running when the budget ran out
+    # search dropped, and at most two jobs each (one running, one prefetched) at the end
     done = sum(w.stats.jobs for w in workers)
-    assert 150 <= done <= 150 + summary["void_stops"] + summary["dropped_results"] + len(workers)
+    extra = summary["void_stops"] + summary["dropped_results"] + 2 * len(workers)
+    assert 150 <= done <= 150 + extra
     assert sum(1 for w in workers if w.stats.jobs > 0) >= 2  # the work was shared
 
 

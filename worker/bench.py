@@ -46,9 +46,7 @@ def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
     return total / elapsed
 
 
-def evaluator_steps_per_s(
-    task: Task, episodes: int, front_size: int = 20
-) -> tuple[float, float]:
+def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> tuple[float, float]:
     """The evaluator's full per-step loop, one environment per job.
 
     Returns (steps/s of the whole loop, steps/s of the stepSimulation calls inside it): the

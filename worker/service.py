@@ -65,8 +65,10 @@ class Worker:
         get_timeout_s: float = 10.0,
         heartbeat_s: float = 1.0,
         max_idle_s: float = 0.0,
+        prefetch: bool = True,
     ) -> None:
         self.keys = keys
+        self.prefetch = prefetch
         self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}"
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
@@ -107,9 +109,13 @@ class Worker:
         self.stats.dropped_messages += 1
         log.warning("dropped %s: %s", what, err)
 
-    def _ask(self, key: str, kinds: frozenset[str], payload: bytes) -> tuple[str, Any] | None:
-        """One request to the master; None when nobody answered in time."""
-        for reply in self.session.get(key, payload=payload, timeout=self.get_timeout_s):
+    def _request(self, key: str, payload: bytes) -> Any:
+        """Send a request; the replies are collected later (the get does not block)."""
+        return self.session.get(key, payload=payload, timeout=self.get_timeout_s)
+
+    def _receive(self, replies: Any, kinds: frozenset[str]) -> tuple[str, Any] | None:
+        """The first acceptable reply; None when nobody answered in time."""
+        for reply in replies:
             if reply.ok is None:
                 continue
             try:
@@ -117,6 +123,9 @@ class Worker:
             except WireError as err:
                 self._drop("reply", err)
         return None
+
+    def _ask(self, key: str, kinds: frozenset[str], payload: bytes) -> tuple[str, Any] | None:
+        return self._receive(self._request(key, payload), kinds)
 
     def _ensure_task(self) -> bool:
         if self._task is not None:
@@ -142,6 +151,7 @@ class Worker:
         """Work until the master says the run is done (returns jobs evaluated)."""
         idle_since = time.perf_counter()
         backoff = 0.05
+        prefetched: Any = None
         while True:
             if not self._ensure_task():
                 if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
@@ -150,7 +160,11 @@ class Worker:
                 backoff = min(1.0, backoff * 2)
                 continue
             hello = encode("hello", self.keys.run_id, {"worker": self.worker_id})
-            answer = self._ask(self.keys.next, REPLY_KINDS, hello)
+            # with prefetch the request for the next job is on its way while this one runs,
+            # so the master's round trip hides behind the evaluation
+            pending = prefetched if prefetched is not None else self._request(self.keys.next, hello)
+            prefetched = None
+            answer = self._receive(pending, REPLY_KINDS)
             if answer is None or answer[0] == "idle":
                 if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
                     return self.stats.jobs
@@ -168,9 +182,12 @@ class Worker:
             except WireError as err:
                 self._drop("job", err)
                 continue
+            last = bool(max_jobs) and self.stats.jobs + 1 >= max_jobs
+            if self.prefetch and not last:
+                prefetched = self._request(self.keys.next, hello)
             self._evaluate(job)
             idle_since = time.perf_counter()
-            if max_jobs and self.stats.jobs >= max_jobs:
+            if last:
                 return self.stats.jobs
 
     def _evaluate(self, job: Job) -> None:
@@ -241,6 +258,9 @@ def worker(
         float, typer.Option(min=0, help="exit after this long without work (0: never)")
     ] = 0.0,
     lease_ms: Annotated[int | None, typer.Option(help="zenoh link lease (ms)")] = None,
+    prefetch: Annotated[
+        bool, typer.Option(help="ask for the next job while evaluating this one")
+    ] = True,
     verbose: Annotated[bool, typer.Option(help="log each message problem")] = False,
 ) -> None:
     """Evaluate jobs of a running evo-master until it says the run is done."""
@@ -251,7 +271,7 @@ def worker(
     config = session_config(
         "client", listen=[], connect=connect, config_file=zenoh_config, lease_ms=lease_ms
     )
-    with Worker(keys, config, worker_id, max_idle_s=max_idle_s) as w:
+    with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch) as w:
         jobs = w.run()
         wall = time.perf_counter() - w.stats.started
         print(
