@@ -21,7 +21,7 @@ from pathlib import Path
 from tempfile import TemporaryDirectory
 
 from common.zsession import Keys, session_config
-from master.embedded import free_loopback_port
+from master.embedded import free_loopback_port, worker_command
 from master.run import resolve_spec
 from master.rundir import read_events
 from master.service import MasterService
@@ -45,17 +45,7 @@ def run(task: str, preset: str, sets: dict[str, str], workers: int, run_id: str)
         )
         procs = [
             subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "worker.service",
-                    "--run-id",
-                    run_id,
-                    "--connect",
-                    endpoint,
-                    "--id",
-                    f"b{i}",
-                ],
+                worker_command(run_id, endpoint, i),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 env=env,

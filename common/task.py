@@ -24,6 +24,7 @@ import numpy as np
 from common.bound import Objective
 from common.config import COMMON_FIELDS, Field
 from common.errors import BadInput
+from common.genome import BoxSpace
 
 ENTRY_POINT_GROUP = "evo.tasks"
 
@@ -78,11 +79,16 @@ class Task(ABC):
             [o.threshold if o.threshold is not None else np.inf for o in self.objectives]
         )
 
-    @abstractmethod
-    def random_genome(self, rng: np.random.Generator) -> Any: ...
+    #: the genome space of box-genome tasks (the default operators below use it)
+    space: BoxSpace
 
-    @abstractmethod
-    def mutate(self, genome: Any, rng: np.random.Generator) -> Any: ...
+    def random_genome(self, rng: np.random.Generator) -> Any:
+        """A uniform draw from the genome space (override for other genome kinds)."""
+        return self.space.sample(rng)
+
+    def mutate(self, genome: Any, rng: np.random.Generator) -> Any:
+        """The paper's mutation (III-E) at the configured per-gene rate."""
+        return self.space.mutate(genome, rng, float(self.config["mutation_rate"]))
 
     # --- simulation ------------------------------------------------------------------------
     @abstractmethod

@@ -190,7 +190,9 @@ def bench(
 
     spec = resolve_spec(task, preset, "both", None, {}, None)
     sim_task, _ = build(spec)
-    if not hasattr(sim_task, "sim"):
+    from common.sim import SimulatedTask
+
+    if not isinstance(sim_task, SimulatedTask):
         raise BadInput(f"task {task} has no physics to benchmark")
     try:
         figures = measure(sim_task, episodes)

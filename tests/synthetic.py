@@ -45,12 +45,6 @@ class SyntheticTask(Task):
     def environments(self) -> tuple[int, ...]:
         return tuple(range(N_ENVS))
 
-    def random_genome(self, rng: np.random.Generator) -> np.ndarray:
-        return self.space.sample(rng)
-
-    def mutate(self, genome: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return self.space.mutate(genome, rng, float(self.config["mutation_rate"]))
-
     def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
         g = np.asarray(genome).reshape(N_ENVS, N_OBJ)[env_id]
         levels = (g[0], g[1] * (1.0 - 0.5 * g[0]))

@@ -35,8 +35,8 @@ from common.config import Field
 from common.ctrnn import CTRNN, CTRNNShape
 from common.errors import BadInput
 from common.genome import BoxSpace, GeneBlock
-from common.sim import PhysicsSettings, Sim
-from common.task import Episode, Task
+from common.sim import LinkTable, PhysicsSettings, SimulatedTask
+from common.task import Episode
 
 DEG = math.pi / 180.0
 N_FINGERS = 3 + 1
@@ -135,8 +135,9 @@ def categorisation_values(traces: Mapping[int, np.ndarray], training_set: Sequen
     return out
 
 
-class ArmTask(Task):
+class ArmTask(SimulatedTask):
     name: ClassVar[str] = "arm"
+    camera: ClassVar[tuple[float, float, float]] = (4.5, 60.0, -20.0)
     couples_environments: ClassVar[bool] = True
     fields: ClassVar[dict[str, Field]] = {
         "objectives": Field("bits", "111", None, None, "which of G, A, L to evolve (e.g. 101)"),
@@ -164,8 +165,8 @@ class ArmTask(Task):
             "population": 30,
             "steps_per_env": 100,
             "mutation_rate": 0.05,
-            "thresholds": [0.3, 0.6, 0.3],
-            "budget.wall_s": 240.0,
+            "thresholds": [0.1, 0.55, 0.05],
+            "budget.wall_s": 150.0,
         },
         "tiny": {
             "population": 6,
@@ -210,8 +211,6 @@ class ArmTask(Task):
         lo = np.array([lim[0] for lim in JOINT_LIMITS])
         hi = np.array([lim[1] for lim in JOINT_LIMITS])
         self._joint_lo, self._joint_span = lo, hi - lo
-        self._sim: Sim | None = None
-        self._robot = -1
 
     # ---------------------------------------------------------------- declarations
     @property
@@ -221,12 +220,6 @@ class ArmTask(Task):
     @property
     def environments(self) -> tuple[int, ...]:
         return tuple(range(N_ENVS))
-
-    def random_genome(self, rng: np.random.Generator) -> np.ndarray:
-        return self.space.sample(rng)
-
-    def mutate(self, genome: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return self.space.mutate(genome, rng, float(self.config["mutation_rate"]))
 
     def morphology(self, genome: np.ndarray) -> Morphology:
         s = self.space.slices()
@@ -238,17 +231,6 @@ class ArmTask(Task):
         return np.asarray(genome[self._n_morph :])
 
     # ---------------------------------------------------------------- the world
-    @property
-    def sim(self) -> Sim:
-        if self._sim is None:
-            self._sim = Sim(self.physics)
-        return self._sim
-
-    def close(self) -> None:
-        if self._sim is not None:
-            self._sim.close()
-            self._sim = None
-
     def motor_forces(self) -> list[float]:
         """Torque caps: the shoulder carries the whole arm (~13 kg of hand at 2.5 m), the
         wrist only the hand; a wrist as strong as the shoulder slams into its limits."""
@@ -376,16 +358,8 @@ class ArmTask(Task):
             out[env] = row
         return out
 
-    def render_frame(self, width: int, height: int) -> np.ndarray:
-        cid = self.sim.cid
-        view = p.computeViewMatrixFromYawPitchRoll(
-            (1.6, 0.0, 1.0), 4.5, 60.0, -20.0, 0.0, 2, physicsClientId=cid
-        )
-        proj = p.computeProjectionMatrixFOV(60.0, width / height, 0.1, 100.0, physicsClientId=cid)
-        _, _, rgba, _, _ = p.getCameraImage(
-            width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=cid
-        )
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
+    def camera_target(self) -> tuple[float, float, float]:
+        return (1.6, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -421,23 +395,14 @@ def build_arm(
     cid: int, morph: Morphology, visual: bool, ray_range: float = RAY_RANGE
 ) -> tuple[int, ArmLayout]:
     """The arm as one multibody with a fixed trunk base; link frames sit at the joints."""
-    masses, shapes, visuals, positions, com, parents, axes = [], [], [], [], [], [], []
+    links = LinkTable(dummy_mass=DUMMY_MASS, dummy_inertia=DUMMY_INERTIA)
+    link = links.add
     along_x = _quat_z_to_x()
 
     def vis(kind: int, **kw: Any) -> int:
         if not visual:
             return -1
         return p.createVisualShape(kind, rgbaColor=(0.8, 0.6, 0.4, 1), physicsClientId=cid, **kw)
-
-    def link(mass, shape, vshape, pos, inertial, parent, axis) -> int:
-        masses.append(mass)
-        shapes.append(shape)
-        visuals.append(vshape)
-        positions.append(pos)
-        com.append(inertial)
-        parents.append(parent)
-        axes.append(axis)
-        return len(masses)  # pybullet's parent index of this link (the base is 0)
 
     def limb(radius: float, length: float) -> tuple[int, int]:
         off = (length / 2, 0.0, 0.0)
@@ -458,7 +423,6 @@ def build_arm(
         )
         return shape, v
 
-    dummy = DUMMY_MASS
     tr_r, tr_l = TRUNK
     trunk_shape = p.createCollisionShape(
         p.GEOM_CYLINDER, radius=tr_r, height=tr_l, physicsClientId=cid
@@ -468,7 +432,7 @@ def build_arm(
     yaw_axis = (0.0, 0.0, 1.0)
     roll_axis = (1.0, 0.0, 0.0)
     # shoulder: sagittal (lift) then coronal (horizontal swing), at the trunk's top
-    sh = link(dummy, -1, -1, (0, 0, tr_l / 2), (0, 0, 0), 0, lift_axis)
+    sh = links.carrier((0, 0, tr_l / 2), 0, lift_axis)
     ua_shape, ua_vis = limb(*UPPER_ARM)
     upper = link(LIMB_MASS, ua_shape, ua_vis, (0, 0, 0), (UPPER_ARM[1] / 2, 0, 0), sh, yaw_axis)
     fa_shape, fa_vis = limb(*FOREARM)
@@ -481,8 +445,8 @@ def build_arm(
         upper,
         yaw_axis,
     )
-    w1 = link(dummy, -1, -1, (FOREARM[1], 0, 0), (0, 0, 0), fore, lift_axis)
-    w2 = link(dummy, -1, -1, (0, 0, 0), (0, 0, 0), w1, yaw_axis)
+    w1 = links.carrier((FOREARM[1], 0, 0), fore, lift_axis)
+    w2 = links.carrier((0, 0, 0), w1, yaw_axis)
     hand_off = (HAND_RADIUS, 0.0, 0.0)
     hand_shape = p.createCollisionShape(
         p.GEOM_SPHERE, radius=HAND_RADIUS, collisionFramePosition=hand_off, physicsClientId=cid
@@ -509,56 +473,17 @@ def build_arm(
             i = 3 * f + k
             length, radius = float(morph.lengths[i]), float(morph.radii[i])
             off = (length / 2, 0.0, 0.0)
-            shape = p.createCollisionShape(
-                p.GEOM_CAPSULE,
-                radius=radius,
-                height=length,
-                collisionFramePosition=off,
-                collisionFrameOrientation=along_x,
-                physicsClientId=cid,
-            )
-            v = vis(
-                p.GEOM_CAPSULE,
-                radius=radius,
-                length=length,
-                visualFramePosition=off,
-                visualFrameOrientation=along_x,
-            )
+            shape, v = limb(radius, length)
             parent = link(LIMB_MASS, shape, v, pos, off, parent, curl_axis)
-            phalanx_links.append(len(masses) - 1)
+            phalanx_links.append(parent - 1)
             inward = -np.array(radial)
             ray_local.append((tuple(inward * radius), tuple(inward * (radius + ray_range))))
             pos = (length, 0.0, 0.0)
 
-    n = len(masses)
-    robot = p.createMultiBody(
-        baseMass=0.0,
-        baseCollisionShapeIndex=trunk_shape,
-        baseVisualShapeIndex=trunk_vis,
-        basePosition=(0, 0, tr_l / 2),
-        linkMasses=masses,
-        linkCollisionShapeIndices=shapes,
-        linkVisualShapeIndices=visuals,
-        linkPositions=positions,
-        linkOrientations=[(0, 0, 0, 1)] * n,
-        linkInertialFramePositions=com,
-        linkInertialFrameOrientations=[(0, 0, 0, 1)] * n,
-        linkParentIndices=parents,
-        linkJointTypes=[p.JOINT_REVOLUTE] * n,
-        linkJointAxis=axes,
-        physicsClientId=cid,
-    )
-    for j in range(n):
-        lo, hi = JOINT_LIMITS[j]
-        kw: dict[str, Any] = {"jointLowerLimit": lo, "jointUpperLimit": hi}
-        if masses[j] == dummy:
-            kw["localInertiaDiagonal"] = (DUMMY_INERTIA,) * 3
-        p.changeDynamics(robot, j, physicsClientId=cid, **kw)
+    robot = links.create(cid, 0.0, trunk_shape, trunk_vis, (0, 0, tr_l / 2), JOINT_LIMITS)
+    n = len(links.masses)
     for j in range(-1, n):
         p.setCollisionFilterGroupMask(robot, j, ROBOT_GROUP, WORLD_GROUP, physicsClientId=cid)
-    p.setJointMotorControlArray(
-        robot, list(range(n)), p.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=cid
-    )
     layout = ArmLayout(
         joints=list(range(n)),
         tactile_links=[*phalanx_links, hand - 1],

@@ -27,8 +27,8 @@ from common.bound import Objective
 from common.config import Field
 from common.ctrnn import CTRNN, CTRNNShape
 from common.errors import BadInput
-from common.sim import PhysicsSettings, Sim
-from common.task import Episode, Task
+from common.sim import LinkTable, PhysicsSettings, SimulatedTask
+from common.task import Episode
 
 N_ENVS = 12
 TARGET_DISTANCE = 10.0
@@ -81,8 +81,9 @@ class Body:
     friction: float
 
 
-class QuadrupedTask(Task):
+class QuadrupedTask(SimulatedTask):
     name: ClassVar[str] = "quadruped"
+    camera: ClassVar[tuple[float, float, float]] = (9.0, 200.0, -30.0)
     fields: ClassVar[dict[str, Field]] = {
         "thresholds": Field("floats", [0.5, 0.4, 0.5], 0.0, 1.0, "f1, f2, f3 success thresholds"),
         "physics.dt": Field(float, 0.01, 1e-4, 0.05, "physics time step (s)"),
@@ -107,7 +108,7 @@ class QuadrupedTask(Task):
             "steps_per_env": 200,
             "mutation_rate": 0.05,
             "thresholds": [0.2, 0.15, 0.2],
-            "budget.wall_s": 300.0,
+            "budget.wall_s": 600.0,
         },
         "tiny": {
             "population": 8,
@@ -138,8 +139,6 @@ class QuadrupedTask(Task):
         )
         self.flip_probability = float(config["sensor_noise"])
         self.space = SHAPE.space()
-        self._sim: Sim | None = None
-        self._robot = -1
         lo = np.array([lim[0] for lim in JOINT_LIMITS])
         hi = np.array([lim[1] for lim in JOINT_LIMITS])
         self._joint_lo, self._joint_span = lo, hi - lo
@@ -154,24 +153,7 @@ class QuadrupedTask(Task):
     def environments(self) -> tuple[int, ...]:
         return tuple(range(N_ENVS))
 
-    def random_genome(self, rng: np.random.Generator) -> np.ndarray:
-        return self.space.sample(rng)
-
-    def mutate(self, genome: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return self.space.mutate(genome, rng, float(self.config["mutation_rate"]))
-
     # ---------------------------------------------------------------- the world
-    @property
-    def sim(self) -> Sim:
-        if self._sim is None:
-            self._sim = Sim(self.physics)
-        return self._sim
-
-    def close(self) -> None:
-        if self._sim is not None:
-            self._sim.close()
-            self._sim = None
-
     def motor_forces(self) -> list[float]:
         return [self.body.motor_force] * len(JOINT_NAMES)
 
@@ -215,18 +197,10 @@ class QuadrupedTask(Task):
         self._robot = robot
         return self._run(robot, env_id, genome, rng, trace)
 
-    def render_frame(self, width: int, height: int) -> np.ndarray:
-        """TinyRenderer image (works headless) from behind and above the robot."""
-        cid = self.sim.cid
-        (x, y, _), _ = p.getBasePositionAndOrientation(self._robot, physicsClientId=cid)
-        view = p.computeViewMatrixFromYawPitchRoll(
-            (x, y + 2.0, 0.5), 9.0, 200.0, -30.0, 0.0, 2, physicsClientId=cid
-        )
-        proj = p.computeProjectionMatrixFOV(60.0, width / height, 0.1, 100.0, physicsClientId=cid)
-        _, _, rgba, _, _ = p.getCameraImage(
-            width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=cid
-        )
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
+    def camera_target(self) -> tuple[float, float, float]:
+        """Follow the robot, from behind and above."""
+        (x, y, _), _ = p.getBasePositionAndOrientation(self._robot, physicsClientId=self.sim.cid)
+        return (x, y + 2.0, 0.5)
 
     def _run(
         self,
@@ -336,22 +310,12 @@ def build_robot(cid: int, body: Body, visual: bool = False) -> int:
         visualFramePosition=leg_offset,
     )
 
-    masses, shapes, visuals, positions, com, parents, axes = [], [], [], [], [], [], []
-
-    def link(mass, shape, vshape, pos, inertial, parent, axis):
-        masses.append(mass)
-        shapes.append(shape)
-        visuals.append(vshape)
-        positions.append(pos)
-        com.append(inertial)
-        parents.append(parent)
-        axes.append(axis)
-        return len(masses)  # pybullet's parent index of this link (base is 0)
-
-    dummy = 0.01
+    links = LinkTable(dummy_mass=0.01, dummy_inertia=1e-4)
     # waist: coronal (yaw, about z) then sagittal (pitch, about x), at the front edge of the rear
-    waist = link(dummy, -1, -1, (0, hy, 0), (0, 0, 0), 0, (0, 0, 1))
-    front = link(body.trunk_mass, front_shape, front_vis, (0, 0, 0), (0, hy, 0), waist, (1, 0, 0))
+    waist = links.carrier((0, hy, 0), 0, (0, 0, 1))
+    front = links.add(
+        body.trunk_mass, front_shape, front_vis, (0, 0, 0), (0, hy, 0), waist, (1, 0, 0)
+    )
     # at the outer corners: a support polygon as long and wide as the body
     hips = (
         (front, (-HIP_X, hy + HIP_Y, -hz)),
@@ -361,38 +325,16 @@ def build_robot(cid: int, body: Body, visual: bool = False) -> int:
     )
     for parent, pos in hips:
         # coronal: sideways swing (about the forward axis y), sagittal: fore-aft (about x)
-        hip = link(dummy, -1, -1, pos, (0, 0, 0), parent, (0, 1, 0))
-        link(body.leg_mass, leg_shape, leg_vis, (0, 0, 0), leg_offset, hip, (1, 0, 0))
-
-    n = len(masses)
+        hip = links.carrier(pos, parent, (0, 1, 0))
+        links.add(body.leg_mass, leg_shape, leg_vis, (0, 0, 0), leg_offset, hip, (1, 0, 0))
     z0 = hz + LEG_LENGTH + 0.01
-    robot = p.createMultiBody(
-        baseMass=body.trunk_mass,
-        baseCollisionShapeIndex=rear_shape,
-        baseVisualShapeIndex=rear_vis,
-        basePosition=(0, -hy, z0),
-        linkMasses=masses,
-        linkCollisionShapeIndices=shapes,
-        linkVisualShapeIndices=visuals,
-        linkPositions=positions,
-        linkOrientations=[(0, 0, 0, 1)] * n,
-        linkInertialFramePositions=com,
-        linkInertialFrameOrientations=[(0, 0, 0, 1)] * n,
-        linkParentIndices=parents,
-        linkJointTypes=[p.JOINT_REVOLUTE] * n,
-        linkJointAxis=axes,
-        physicsClientId=cid,
-    )
-    for j in range(n):
-        lo, hi = JOINT_LIMITS[j]
-        kw: dict[str, Any] = {"jointLowerLimit": lo, "jointUpperLimit": hi}
-        if masses[j] == dummy:
-            kw["localInertiaDiagonal"] = (1e-4, 1e-4, 1e-4)
-        if shapes[j] == leg_shape:
-            kw["lateralFriction"] = body.friction
-        p.changeDynamics(robot, j, physicsClientId=cid, **kw)
-    # the default velocity motors would brake every joint; the CTRNN's motors replace them
-    p.setJointMotorControlArray(
-        robot, list(range(n)), p.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=cid
+    robot = links.create(
+        cid,
+        body.trunk_mass,
+        rear_shape,
+        rear_vis,
+        (0, -hy, z0),
+        JOINT_LIMITS,
+        friction={leg_shape: body.friction},  # the feet
     )
     return robot
