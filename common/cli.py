@@ -23,7 +23,8 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     if not args:
         args = ["--help"]
     try:
-        app(args=args, standalone_mode=False, prog_name=prog)
+        # without standalone mode typer returns the code of a typer.Exit (and 130 for Ctrl-C)
+        code = app(args=args, standalone_mode=False, prog_name=prog)
     except BadInput as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -39,4 +40,8 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     except KeyboardInterrupt:
         print(f"{prog}: interrupted (summary written)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if isinstance(code, int) and not isinstance(code, bool):
+        if code == EXIT_INTERRUPTED:
+            print(f"{prog}: interrupted (checkpoint and summary written)", file=sys.stderr)
+        return code
     return 0

@@ -34,9 +34,9 @@ class PhysicsSettings:
 
 
 class Sim:
-    def __init__(self, settings: PhysicsSettings) -> None:
+    def __init__(self, settings: PhysicsSettings, gui: bool = False) -> None:
         self.settings = settings
-        self.cid = p.connect(p.DIRECT)
+        self.cid = p.connect(p.GUI if gui else p.DIRECT)
 
     def reset(self) -> None:
         s, cid = self.settings, self.cid
@@ -170,10 +170,13 @@ class SimulatedTask(Task):
     #: camera (distance, yaw, pitch) around the point :meth:`camera_target` returns
     camera: ClassVar[tuple[float, float, float]] = (5.0, 200.0, -30.0)
 
+    #: open the pybullet GUI instead of a DIRECT client (``evo replay`` on a display)
+    gui: bool = False
+
     @property
     def sim(self) -> Sim:
         if self._sim is None:
-            self._sim = Sim(self.physics)
+            self._sim = Sim(self.physics, gui=self.gui)
         return self._sim
 
     def close(self) -> None:

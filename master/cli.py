@@ -140,12 +140,17 @@ def replay(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
     genome: Annotated[int | None, typer.Option(help="genome id (default: the best)")] = None,
     env: Annotated[int | None, typer.Option(help="one environment (default: all logged)")] = None,
-    gif: Annotated[Path | None, typer.Option(help="render to this GIF (headless)")] = None,
+    gif: Annotated[
+        Path | None, typer.Option(help="render headless to this .gif (or .mp4 with ffmpeg)")
+    ] = None,
+    gui: Annotated[
+        bool | None, typer.Option(help="pybullet GUI (default: when a display exists, no --gif)")
+    ] = None,
 ) -> None:
     """Re-simulate a stored genome; check it reproduces its logged values."""
     from master.replay import replay as do_replay
 
-    result = do_replay(run_dir, genome, env, gif)
+    result = do_replay(run_dir, genome, env, gif, gui=gui)
     for e, v in sorted(result.values.items()):
         logged = result.logged.get(e)
         status = (

@@ -75,7 +75,13 @@ def run_embedded(
                     start_new_session=True,
                 )
             )
-        return master.run()
-    finally:
+        result = master.run()
+    except KeyboardInterrupt:
+        # the master has written its checkpoint and summary; the workers were never told
+        # "done", so stop them now rather than after the grace period
         master.close()
-        stop_workers(procs, grace_s=5.0)
+        stop_workers(procs, grace_s=0.0)
+        raise
+    master.close()
+    stop_workers(procs, grace_s=5.0)  # they were told "done" and exit by themselves
+    return result

@@ -8,6 +8,10 @@ the same machine. Frames come from the task's headless renderer (pybullet TinyRe
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import subprocess
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +22,7 @@ from common.bound import env_value
 from common.errors import BadInput
 from common.jobs import Stopping
 from common.rng import evaluation_rng
+from common.sim import SimulatedTask
 from common.task import Task, load_task_class
 from master.rundir import BEST, CONFIG
 
@@ -70,7 +75,10 @@ def replay(
     gif: Path | None = None,
     frame_every: int = 0,
     size: tuple[int, int] = (320, 240),
+    gui: bool | None = False,
 ) -> ReplayResult:
+    """Re-simulate; frames go to ``gif`` (.gif, or .mp4 with ffmpeg), or to the pybullet GUI
+    in real time when ``gui`` (None: when a display exists and no file is asked for)."""
     task, stored = load_task(run_dir)
     entry = choose(_read(Path(run_dir) / BEST), genome_id)
     genome = task.decode_genome(entry["genome"])
@@ -82,7 +90,15 @@ def replay(
     if env is not None and env not in envs:
         envs.append(env)
     seed = int(stored["config"]["seed"])
-    task.visual = gif is not None
+    if gui is None:
+        display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        gui = gif is None and display and isinstance(task, SimulatedTask)
+    task.visual = gif is not None or gui
+    if gui:
+        if not isinstance(task, SimulatedTask):
+            raise BadInput(f"--gui: task {task.name} has nothing to show")
+        task.gui = True
+    pace = task.physics.control_dt if gui and isinstance(task, SimulatedTask) else 0.0
     every = frame_every or max(1, task.steps_per_env // 100)
     frames: list[np.ndarray] = []
     values: dict[int, list[float]] = {}
@@ -105,21 +121,55 @@ def replay(
                     sums[k] += x
                 if render and step % every == 0:
                     frames.append(task.render_frame(*size))
+                if pace:
+                    time.sleep(pace)
                 step += 1
             values[e] = [env_value(s, task.steps_per_env) for s in sums]
         values = task.finish_values(values, extras, tuple(envs))
     finally:
         task.close()
     if gif is not None:
-        write_gif(frames, gif)
+        write_video(frames, gif)
     return ReplayResult(entry["genome_id"], values, logged, len(frames))
 
 
-def write_gif(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
-    from PIL import Image
-
+def write_video(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
+    """A GIF with Pillow, or an MP4 when ``ffmpeg`` is on the PATH."""
     if not frames:
         raise BadInput("nothing was rendered")
-    images = [Image.fromarray(f) for f in frames]
     path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    suffix = path.suffix.lower()
+    if suffix == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames]
+        images[0].save(
+            path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+        )
+        return
+    if suffix != ".mp4":
+        raise BadInput(f"--gif {path}: give a .gif or .mp4 file")
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        raise BadInput(f"--gif {path}: no MP4 encoder (ffmpeg) on this machine; use a .gif")
+    height, width, _ = frames[0].shape
+    command = [
+        ffmpeg,
+        "-loglevel",
+        "error",
+        "-y",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{width}x{height}",
+        "-r",
+        str(fps),
+        "-i",
+        "-",
+        "-pix_fmt",
+        "yuv420p",
+        str(path),
+    ]
+    subprocess.run(command, input=b"".join(f.tobytes() for f in frames), check=True)

@@ -152,3 +152,61 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
     for w in c.workers:
         w.wait(timeout=30)
         assert w.returncode == 0
+
+
+def evo_cmd() -> list[str]:
+    script = BIN / "evo"
+    return [str(script)] if script.exists() else [sys.executable, "-m", "master.cli"]
+
+
+def test_embedded_runs_end_with_a_summary_and_symreg_matches_serial(tmp_path):
+    common = ["--preset", "tiny", "--seed", "11", "--quiet"]
+    runs = {
+        "quadruped-2": ["run", "quadruped", *common, "--workers", "2"],
+        "symreg-2": ["run", "symreg", *common, "--workers", "2"],
+        "symreg-serial": ["run", "symreg", *common, "--workers", "0", "--deterministic"],
+    }
+    summaries = {}
+    for name, args in runs.items():
+        res = subprocess.run(
+            [*evo_cmd(), *args, "--out", str(tmp_path / name)],
+            capture_output=True,
+            text=True,
+            timeout=180,
+            check=False,
+        )
+        assert res.returncode == 0, res.stderr[-2000:]
+        summaries[name] = json.loads((tmp_path / name / "summary.json").read_text())
+    quad = summaries["quadruped-2"]
+    assert quad["stop_reason"] in ("success", "budget.evaluations") and quad["evaluations"] > 0
+    # a generation's children are independent jobs: distributed crowding equals serial
+    assert (
+        summaries["symreg-2"]["front_history_sha256"]
+        == summaries["symreg-serial"]["front_history_sha256"]
+    )
+
+
+def test_ctrl_c_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path):
+    out = tmp_path / "interrupted"
+    args = ["run", "quadruped", "--preset", "tiny", "--workers", "2", "--quiet"]
+    args += ["--set", "budget.evaluations=0", "--set", "thresholds=0.9,0.9,0.9"]
+    args += ["--set", "checkpoint_s=0.5", "--out", str(out)]
+    proc = subprocess.Popen([*evo_cmd(), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        wait_for(lambda: evaluations_logged(out) >= 20, 60, "20 evaluations")
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err.decode()[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "interrupted" and summary["evaluations"] >= 20
+    assert (out / "checkpoint.pkl").exists()
+    ps = subprocess.run(
+        ["pgrep", "-f", f"worker.service.*{summary['run_id']}"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert ps.stdout.strip() == "", "worker processes outlived the interrupted run"

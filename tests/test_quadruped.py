@@ -161,3 +161,17 @@ def test_bench_prints_both_figures():
     assert res.returncode == 0, res.stderr
     figures = json.loads(res.stdout)
     assert figures["raw_steps_per_s"] > 0 and figures["evaluator_steps_per_s"] > 0
+
+
+def test_replay_fails_loudly_when_the_log_does_not_match(exactness_pair, tmp_path):
+    import shutil
+
+    run = tmp_path / "tampered"
+    shutil.copytree(exactness_pair["both"], run)
+    best = json.loads((run / "best.json").read_text())
+    for entry in best:
+        for env in entry["values"]:
+            entry["values"][env][0] += 1e-9
+    (run / "best.json").write_text(json.dumps(best))
+    res = evo("replay", str(run))
+    assert res.returncode == 1 and "did not reproduce" in res.stderr
