@@ -297,6 +297,7 @@ class ParetoShapingGA(SearchClock):
             wall_s=result.wall_s,
             cpu_s=result.cpu_s,
             steps_simulated=self.counters.steps_simulated,
+            evaluations=self.counters.evaluations,
             master_cpu_s=self.cpu_s(),
             master_wall_s=self.wall_s(),
         )
