@@ -14,6 +14,8 @@ there too) or given directly as ``module:Class``.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from abc import ABC, abstractmethod
 from collections.abc import Generator, Mapping, Sequence
 from importlib.metadata import entry_points
@@ -156,6 +158,8 @@ def load_task_class(name: str) -> type[Task]:
         known = ", ".join(sorted(builtin_tasks())) or "none registered"
         raise BadInput(f"unknown task '{name}' (known: {known}; or give module:Class)")
     module_name, _, attr = target.partition(":")
+    if ":" in name and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # module:Class from the current directory, as python -m does
     try:
         module = importlib.import_module(module_name)
         cls = getattr(module, attr)

@@ -181,6 +181,25 @@ def report(
 
 
 @app.command()
+def check(
+    task: Annotated[str, typer.Argument(help="a registered task or module:Class")],
+    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "tiny",
+    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")] = None,
+) -> None:
+    """Check a task keeps the contract early stopping relies on (H <= hmax, determinism)."""
+    from common.task_check import check_task
+    from master.run import build, resolve_spec
+
+    spec = resolve_spec(task, preset, "none", None, parse_assignments(set_ or []), None)
+    problems = check_task(build(spec)[0])
+    for problem in problems:
+        print(f"{task}: {problem}")
+    if problems:
+        raise typer.Exit(1)
+    print(f"{task}: contract holds (hmax bounds, determinism, steps, genome encoding)")
+
+
+@app.command()
 def bench(
     task: Annotated[str, typer.Argument(help="quadruped or arm")],
     episodes: Annotated[int, typer.Option(min=1, help="episodes per measurement")] = 9,

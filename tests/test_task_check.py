@@ -1,0 +1,47 @@
+"""Every built-in task keeps the contract the bound needs; the checker catches breaches."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from synthetic import SyntheticTask
+
+from common.task_check import check_task
+from master.run import build, resolve_spec
+
+
+@pytest.mark.parametrize("name", ["quadruped", "arm", "symreg", "synthetic:SyntheticTask"])
+def test_builtin_tasks_pass_the_contract_check(name):
+    task, _ = build(resolve_spec(name, "tiny", "none", None, {}, seed=2))
+    assert check_task(task) == []
+
+
+class TooHigh(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        for _ in range(self.steps_per_env):
+            yield (1.5, 0.0)
+
+
+class Nondeterministic(SyntheticTask):
+    calls = 0
+
+    def episode(self, genome, env_id, rng):
+        Nondeterministic.calls += 1
+        for _ in range(self.steps_per_env):
+            yield (0.5, 0.1 * (Nondeterministic.calls % 3))
+
+
+class TooShort(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        yield (0.5, 0.5)
+
+
+@pytest.mark.parametrize(
+    ("cls", "needle"),
+    [(TooHigh, "exceeds hmax"), (Nondeterministic, "other values"), (TooShort, "yielded 1 steps")],
+)
+def test_the_checker_finds_broken_tasks(cls, needle):
+    task = cls({"threshold": 0.4, "steps_per_env": 4, "mutation_rate": 0.2})
+    problems = check_task(task)
+    assert any(needle in p for p in problems), problems
+    assert np.isfinite(task.hmax).all()
