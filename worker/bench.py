@@ -1,11 +1,11 @@
 """``evo bench TASK``: the evaluator's per-step cost against raw physics stepping.
 
-Raw: the task's world built once per episode, fixed motor targets, then ``steps_per_env``
-control steps of bare ``stepSimulation`` (the same substeps and solver settings). Evaluator:
+Raw: the task's world rebuilt for each episode (as every evaluation does, and timed on both
+sides), fixed motor targets, then ``steps_per_env`` control steps of bare ``stepSimulation``
+(the same substeps and solver settings). Evaluator:
 :func:`worker.evaluator.evaluate` on the same number of steps with everything a real job does
 per step — sensors, CTRNN, motors, bound update and the dominance check against a front of
-realistic size whose members never dominate (so no evaluation is cut short). Both exclude the
-per-episode world rebuild from neither: each episode is rebuilt in both loops.
+realistic size whose members never dominate (so no evaluation is cut short).
 """
 
 from __future__ import annotations
@@ -27,7 +27,9 @@ def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
     rng = master_rng(1)
     total, elapsed = 0, 0.0
     for _ in range(episodes):
-        robot = task.build(env_id, genome=task.random_genome(rng))[0]
+        genome = task.random_genome(rng)
+        t0 = time.perf_counter()  # the rebuild counts on both sides: evaluations include it
+        robot = task.build(env_id, genome=genome)[0]
         cid = task.sim.cid
         joints = list(range(p.getNumJoints(robot, physicsClientId=cid)))
         p.setJointMotorControlArray(
@@ -38,7 +40,6 @@ def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
             forces=task.motor_forces(),
             physicsClientId=cid,
         )
-        t0 = time.perf_counter()
         for _ in range(task.steps_per_env):
             p.stepSimulation(physicsClientId=cid)
         elapsed += time.perf_counter() - t0
