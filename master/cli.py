@@ -171,12 +171,17 @@ def report(
         Path | None, typer.Option(help="output directory (default RUN_DIR/report)")
     ] = None,
 ) -> None:
-    """Figures (PNG, SVG) and a text summary of one or more runs."""
+    """Figures (PNG, SVG) and a text summary of each run; with several runs of one task also
+    the cost of shaping per stopping variant across them (Fig. 5, Table II)."""
+    from master.analysis import write_aggregate
     from master.report import write_report
 
     for run_dir in run_dirs:
         target = out / run_dir.name if out is not None and len(run_dirs) > 1 else out
         for path in write_report(run_dir, target):
+            print(path)
+    if len(run_dirs) > 1:
+        for path in write_aggregate(run_dirs, out or Path("report")):
             print(path)
 
 
