@@ -68,6 +68,10 @@ class Job:
     stoppable: bool = True
     attempt: int = 0
     kind: str = "child"  # "init", "child", "reeval"
+    #: version of the front the bar was taken from: only newer fronts may replace it
+    front_version: int = -1
+    #: which master incarnation issued the job (a resumed master ignores its predecessor's)
+    issuer: str = ""
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,7 @@ class Result:
     wall_s: float = 0.0
     cpu_s: float = 0.0
     worker: str = "local"
+    issuer: str = ""
 
     @property
     def steps_simulated(self) -> int:

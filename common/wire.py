@@ -90,6 +90,8 @@ def job_to_wire(job: Job, genome: Any) -> dict[str, Any]:
         "bar": np.ascontiguousarray(job.bar, dtype=np.float64),
         "stoppable": job.stoppable,
         "kind": job.kind,
+        "front_version": job.front_version,
+        "issuer": job.issuer,
     }
 
 
@@ -109,6 +111,8 @@ def job_from_wire(body: dict[str, Any], decode_genome: Any) -> Job:
             stoppable=bool(body["stoppable"]),
             attempt=int(body["attempt"]),
             kind=str(body["kind"]),
+            front_version=int(body["front_version"]),
+            issuer=str(body["issuer"]),
         )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise WireError(f"malformed job ({type(exc).__name__}: {exc})") from None
@@ -134,6 +138,7 @@ def result_to_wire(result: Result) -> dict[str, Any]:
         "wall_s": result.wall_s,
         "cpu_s": result.cpu_s,
         "worker": result.worker,
+        "issuer": result.issuer,
     }
 
 
@@ -164,6 +169,7 @@ def result_from_wire(body: dict[str, Any]) -> Result:
             wall_s=float(body["wall_s"]),
             cpu_s=float(body["cpu_s"]),
             worker=str(body["worker"]),
+            issuer=str(body["issuer"]),
         )
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None

@@ -89,7 +89,8 @@ class SearchClock:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state.pop("task", None)
-        state["_elapsed"] = (self.wall_s(), self.cpu_s())
+        # this process's CPU only: the workers' share lives on in counters.remote_cpu_s
+        state["_elapsed"] = (self.wall_s(), time.process_time() - self._cpu0)
         del state["_wall0"], state["_cpu0"]
         return state
 

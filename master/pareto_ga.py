@@ -104,7 +104,11 @@ class ParetoShapingGA(SearchClock):
     def front_history_sha256(self) -> str:
         return self._history.hexdigest()
 
-    def live_front(self) -> tuple[int, int, int, np.ndarray]:
+    def live_front(self) -> tuple[int, int, int, np.ndarray] | None:
+        """The bar workers may stop against; none while shaping re-evaluates the front (its
+        rows still hold the previous training set's fitness then)."""
+        if self._reeval_queue or self._reeval_outstanding:
+            return None
         return self.epoch, self.base, self.front_version, self.front_matrix()
 
     def _record_front(self) -> None:
@@ -143,6 +147,7 @@ class ParetoShapingGA(SearchClock):
             bar=self.front_matrix() if stoppable else np.zeros((0, len(self.task.objectives))),
             stoppable=stoppable,
             kind=kind,
+            front_version=self.front_version,
         )
         self._next_job_id += 1
         self.jobs[job.job_id] = job
@@ -354,6 +359,9 @@ class ParetoShapingGA(SearchClock):
         for m in members:
             m.fitness = fitness([m.values[env] for env in self.training_set])
             m.state = FULL
+        # the rebuilt front may dominate less than any front before it: a new base, so that
+        # no bar of before can be mixed with it
+        self.base += 1
         self.front.rebuild((m.slot, m.fitness) for m in members)
         self._record_front()
         self._event(

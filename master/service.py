@@ -17,7 +17,10 @@ import logging
 import os
 import pickle
 import queue
+import signal
+import threading
 import time
+import uuid
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +81,10 @@ class MasterService:
         self.parked: deque[tuple[float, Any, str]] = deque()
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.workers: set[str] = set()
+        # this master incarnation: a resumed master ignores results of jobs its dead
+        # predecessor issued, whose ids it reuses
+        self.issuer = uuid.uuid4().hex[:12]
+        self._interrupted = False
         self.gone: set[str] = set()  # workers whose liveliness token went away
         if resume:
             self.task, self.search = self._restore()
@@ -108,8 +115,10 @@ class MasterService:
             ),
             s.liveliness().declare_subscriber(k.workers, self._on_liveliness, history=True),
         ]
+        # fronts may be dropped under congestion: only the newest matters, and a missed one
+        # is only more lenient; never let a slow subscriber block the master
         self._front_pub = s.declare_publisher(
-            k.front, congestion_control=zenoh.CongestionControl.BLOCK
+            k.front, congestion_control=zenoh.CongestionControl.DROP
         )
 
     def _on_config(self, query: zenoh.Query) -> None:
@@ -131,16 +140,24 @@ class MasterService:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict[str, Any]:
+        # Ctrl-C only sets a flag, read between steps, so the checkpoint written on the way
+        # out is never of a state torn in the middle of a tell
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGINT, self._on_sigint)
         interrupted = False
         try:
             with self.progress:
                 while not self.search.done:
+                    if self._interrupted:
+                        interrupted = True
+                        self.search.stop_reason = "interrupted"
+                        break
                     self._step(timeout=0.02)
                     self.progress.update(self.search)
-        except KeyboardInterrupt:
-            interrupted = True
-            self.search.stop_reason = "interrupted"
         finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
             self.rundir.log(self.search.drain_events())
             self.checkpoint()
             if not interrupted:
@@ -151,6 +168,9 @@ class MasterService:
         if interrupted:
             raise KeyboardInterrupt
         return result
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        self._interrupted = True
 
     def summary(self) -> dict[str, Any]:
         result = summary(self.spec, self.search, self.counters.dropped_messages)
@@ -175,8 +195,8 @@ class MasterService:
                 item = None
         now = time.perf_counter()
         self._expire_leases(now)
+        self._publish_front()  # before new jobs go out with this front as their bar
         self._dispatch(now)
-        self._publish_front()
         self.rundir.log(self.search.drain_events())
         if now >= self._next_checkpoint:
             self.checkpoint()
@@ -225,19 +245,31 @@ class MasterService:
         except WireError as err:
             self._drop("result", err)
             return
-        self.in_flight.pop(result.job_id, None)
+        if result.issuer != self.issuer:
+            # a job of a dead predecessor: its id may now name another job
+            self.search.counters.duplicate_results += 1
+            self.search.events.append(
+                {"type": "dropped_result", "job_id": result.job_id, "reason": "other master"}
+            )
+            return
+        entry = self.in_flight.get(result.job_id)
+        if entry is not None and entry.job.attempt == result.attempt:
+            del self.in_flight[result.job_id]  # a late earlier attempt leaves the lease alone
         self.search.tell(result)
 
     def _on_heartbeat(self, data: bytes) -> None:
         try:
             _, body = decode(data, self.keys.run_id, {"heartbeat"})
-            job_id, attempt = int(body["job_id"]), int(body["attempt"])
+            worker = str(body["worker"])
+            int(body["job_id"]), int(body["attempt"])
         except (WireError, KeyError, TypeError, ValueError) as err:
             self._drop("heartbeat", err)
             return
-        entry = self.in_flight.get(job_id)
-        if entry is not None and entry.job.attempt == attempt:
-            entry.deadline = time.perf_counter() + self.lease_s
+        # a busy worker keeps all its leases alive, the prefetched job's too
+        deadline = time.perf_counter() + self.lease_s
+        for entry in self.in_flight.values():
+            if entry.worker == worker:
+                entry.deadline = deadline
 
     def _on_worker_gone(self, worker: str) -> None:
         self.workers.discard(worker)
@@ -270,6 +302,7 @@ class MasterService:
             if job is None:
                 break
             _, query, worker = self.parked.popleft()
+            job.issuer = self.issuer
             message = encode(
                 "job", self.keys.run_id, job_to_wire(job, self.task.encode_genome(job.genome))
             )

@@ -64,11 +64,13 @@ def evaluate(
     stopping: Stopping,
     bar_source: BarSource | None = None,
     worker: str = "local",
+    on_step: Callable[[], None] | None = None,
 ) -> Result:
     """Run ``job`` and return full per-environment values or a stop record.
 
     ``bar_source`` (optional) is polled after every step for a fresher bar set (the live front
-    of the job's epoch); it returns ``None`` when nothing changed.
+    of the job's epoch); it returns ``None`` when nothing changed. ``on_step`` (optional) is
+    called after every step whatever happens (the worker's heartbeat).
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
     hmax = [float(h) for h in task.hmax]
@@ -128,6 +130,8 @@ def evaluate(
                 for k in range(n_obj):
                     sums[k] += h[k]
                 done += 1
+                if on_step is not None:
+                    on_step()
                 if first_dominated is None:
                     if bar_source is not None:
                         fresher = bar_source()
@@ -183,4 +187,5 @@ def evaluate(
         wall_s=time.perf_counter() - wall0,
         cpu_s=time.process_time() - cpu0,
         worker=worker,
+        issuer=job.issuer,
     )

@@ -194,7 +194,13 @@ class Worker:
         assert self._task is not None
         t0 = time.perf_counter()
         result = evaluate(
-            self._task, job, self._seed, self._stopping, self._bar_source(job), self.worker_id
+            self._task,
+            job,
+            self._seed,
+            self._stopping,
+            self._bar_source(job),
+            self.worker_id,
+            on_step=self._heartbeat(job),
         )
         payload = encode("result", self.keys.run_id, result_to_wire(result))
         self.session.put(
@@ -207,24 +213,34 @@ class Worker:
             self.stats.first_job = t0
         self.stats.last_job = t1
 
-    def _bar_source(self, job: Job) -> Callable[[], np.ndarray | None]:
-        """Polled after every step: the newest front of the job's epoch and base, or None."""
-        seen = -1
+    def _heartbeat(self, job: Job) -> Callable[[], None]:
+        """Called after every step: at most every ``heartbeat_s`` tell the master this worker
+        is alive and busy (it extends the leases of all of this worker's jobs)."""
         next_beat = time.monotonic() + self.heartbeat_s
         beat = encode(
             "heartbeat",
             self.keys.run_id,
             {"worker": self.worker_id, "job_id": job.job_id, "attempt": job.attempt},
         )
-        try_recv = self._front.try_recv
-        session, beat_key = self.session, self.keys.heartbeat
+        session, key, every = self.session, self.keys.heartbeat, self.heartbeat_s
 
-        def poll() -> np.ndarray | None:
-            nonlocal seen, next_beat
+        def tick() -> None:
+            nonlocal next_beat
             now = time.monotonic()
             if now >= next_beat:
-                session.put(beat_key, beat)
-                next_beat = now + self.heartbeat_s
+                session.put(key, beat)
+                next_beat = now + every
+
+        return tick
+
+    def _bar_source(self, job: Job) -> Callable[[], np.ndarray | None]:
+        """Polled after every step: a front newer than the job's bar, of the job's epoch and
+        base, or None. Within one (epoch, base) the front only grows its dominated region."""
+        seen = job.front_version
+        try_recv = self._front.try_recv
+
+        def poll() -> np.ndarray | None:
+            nonlocal seen
             sample = try_recv()
             if sample is None:
                 return None
@@ -236,7 +252,7 @@ class Worker:
                 self._drop("front", err)
                 return None
             if epoch != job.epoch or base != job.base or version <= seen:
-                return None  # another epoch's (or an older) front is never used
+                return None  # another epoch's, base's, or an older front is never used
             seen = version
             return matrix
 
