@@ -111,7 +111,13 @@ class Worker:
 
     def _request(self, key: str, payload: bytes) -> Any:
         """Send a request; the replies are collected later (the get does not block)."""
-        return self.session.get(key, payload=payload, timeout=self.get_timeout_s)
+        # the reply (the job) travels with the query's QoS: BLOCK, never dropped under load
+        return self.session.get(
+            key,
+            payload=payload,
+            timeout=self.get_timeout_s,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
 
     def _receive(self, replies: Any, kinds: frozenset[str]) -> tuple[str, Any] | None:
         """The first acceptable reply; None when nobody answered in time."""
