@@ -195,8 +195,10 @@ class MasterService:
                 item = None
         now = time.perf_counter()
         self._expire_leases(now)
-        self._publish_front()  # before new jobs go out with this front as their bar
+        # jobs first (a worker is waiting); a job's bar is the current front and it names the
+        # version, so publishing after it cannot let a worker use an older front
         self._dispatch(now)
+        self._publish_front()
         self.rundir.log(self.search.drain_events())
         if now >= self._next_checkpoint:
             self.checkpoint()
