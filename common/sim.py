@@ -17,6 +17,15 @@ import pybullet as p
 
 from common.task import Task
 
+#: The paper's evolutionary settings for both robots (III-E, IV): 200 genomes, 1000 time steps
+#: per environment, per-gene mutation probability 0.05, runs of 30 CPU hours.
+PAPER_ROBOT_PRESET: dict = {
+    "population": 200,
+    "steps_per_env": 1000,
+    "mutation_rate": 0.05,
+    "budget.cpu_s": 30 * 3600.0,
+}
+
 
 @dataclass(frozen=True)
 class PhysicsSettings:

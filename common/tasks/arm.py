@@ -35,7 +35,7 @@ from common.config import Field
 from common.ctrnn import CTRNN, CTRNNShape
 from common.errors import BadInput
 from common.genome import BoxSpace, GeneBlock
-from common.sim import LinkTable, PhysicsSettings, SimulatedTask
+from common.sim import PAPER_ROBOT_PRESET, LinkTable, PhysicsSettings, SimulatedTask
 from common.task import Episode
 
 DEG = math.pi / 180.0
@@ -155,12 +155,7 @@ class ArmTask(SimulatedTask):
         "ray_range": Field(float, RAY_RANGE, 0.01, 10.0, "range sensor reach beyond the surface"),
     }
     presets: ClassVar[dict[str, dict[str, Any]]] = {
-        "paper": {
-            "population": 200,
-            "steps_per_env": 1000,
-            "mutation_rate": 0.05,
-            "budget.cpu_s": 30 * 3600.0,
-        },
+        "paper": PAPER_ROBOT_PRESET,
         "small": {
             "population": 30,
             "steps_per_env": 100,

@@ -27,7 +27,7 @@ from common.bound import Objective
 from common.config import Field
 from common.ctrnn import CTRNN, CTRNNShape
 from common.errors import BadInput
-from common.sim import LinkTable, PhysicsSettings, SimulatedTask
+from common.sim import PAPER_ROBOT_PRESET, LinkTable, PhysicsSettings, SimulatedTask
 from common.task import Episode
 
 N_ENVS = 12
@@ -97,12 +97,7 @@ class QuadrupedTask(SimulatedTask):
         "sensor_noise": Field(float, 0.01, 0.0, 0.5, "tactile flip probability per step"),
     }
     presets: ClassVar[dict[str, dict[str, Any]]] = {
-        "paper": {
-            "population": 200,
-            "steps_per_env": 1000,
-            "mutation_rate": 0.05,
-            "budget.cpu_s": 30 * 3600.0,
-        },
+        "paper": PAPER_ROBOT_PRESET,
         "small": {
             "population": 40,
             "steps_per_env": 200,
