@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from master.analysis import fit
 from master.run import build, resolve_spec
 from worker.evaluator import evaluate
 
@@ -38,14 +39,6 @@ def one_run(args: tuple[int, str, dict[str, str]]) -> dict:
         "best_error": [e["best_error"] for e in gens],
         "history": search.front_history_sha256,
     }
-
-
-def fit(x: np.ndarray, y: np.ndarray, degree: int) -> tuple[np.ndarray, float]:
-    coef = np.polyfit(x, y, degree)
-    pred = np.polyval(coef, x)
-    ss_res = float(np.sum((y - pred) ** 2))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    return coef, 1.0 - ss_res / ss_tot
 
 
 def main() -> None:
@@ -84,8 +77,9 @@ def main() -> None:
         for metric in ("steps", "cpu_s"):
             y = np.mean([r[metric] for r in mine], axis=0)
             means[(mode, metric)] = (x, y)
-            (a1, a0), r2_lin = fit(x, y, 1)
-            (q2, q1, q0), r2_quad = fit(x, y, 2)
+            linear, quadratic = fit(x, y, 1), fit(x, y, 2)
+            (a1, a0), r2_lin = linear.coefficients, linear.r2
+            (q2, q1, q0), r2_quad = quadratic.coefficients, quadratic.r2
             rows.append(
                 f"| {mode} | {metric} | {y[-1]:.4g} | {a1:.4g} x + {a0:.4g} | {r2_lin:.6f} "
                 f"| {q2:.4g} x^2 + {q1:.4g} x + {q0:.4g} | {r2_quad:.7f} |"

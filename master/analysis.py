@@ -10,7 +10,6 @@ a2 k^2 + a1 k + a0.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import numpy as np
 
 from common.accounting import VARIANTS
 from common.errors import BadInput
+from master.rundir import SUMMARY, read_json
 
 LABELS = {
     "ws0bs0": "no stopping",
@@ -56,15 +56,7 @@ def fit(x: np.ndarray, y: np.ndarray, degree: int) -> Fit:
 
 
 def load_summaries(run_dirs: list[Path]) -> list[dict[str, Any]]:
-    out = []
-    for d in run_dirs:
-        path = Path(d) / "summary.json"
-        try:
-            out.append(json.loads(path.read_text(encoding="utf-8")))
-        except FileNotFoundError:
-            raise BadInput(f"{path}: no such file (is this a finished run?)") from None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise BadInput(f"{path}: unreadable ({exc})") from None
+    out = [read_json(Path(d) / SUMMARY) for d in run_dirs]
     tasks = {s.get("task") for s in out}
     if len(tasks) > 1:
         raise BadInput(f"runs of different tasks cannot be pooled: {sorted(map(str, tasks))}")

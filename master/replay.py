@@ -7,7 +7,6 @@ the same machine. Frames come from the task's headless renderer (pybullet TinyRe
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -20,11 +19,11 @@ import numpy as np
 
 from common.bound import env_value
 from common.errors import BadInput
-from common.jobs import Stopping
 from common.rng import evaluation_rng
 from common.sim import SimulatedTask
-from common.task import Task, load_task_class
-from master.rundir import BEST, CONFIG
+from common.task import load_task_class
+from master.run import spec_from_run_dir
+from master.rundir import BEST, read_json
 
 
 @dataclass
@@ -37,22 +36,6 @@ class ReplayResult:
     @property
     def reproduced(self) -> bool:
         return all(self.values[e] == self.logged[e] for e in self.logged if e in self.values)
-
-
-def _read(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BadInput(f"{path}: no such file (is this a run directory?)") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise BadInput(f"{path}: unreadable ({exc})") from None
-
-
-def load_task(run_dir: Path) -> tuple[Task, dict[str, Any]]:
-    stored = _read(Path(run_dir) / CONFIG)
-    Stopping.parse(stored["stopping"])
-    task = load_task_class(stored["task"])(stored["config"])
-    return task, stored
 
 
 def choose(best: list[dict[str, Any]], genome_id: int | None) -> dict[str, Any]:
@@ -79,8 +62,9 @@ def replay(
 ) -> ReplayResult:
     """Re-simulate; frames go to ``gif`` (.gif, or .mp4 with ffmpeg), or to the pybullet GUI
     in real time when ``gui`` (None: when a display exists and no file is asked for)."""
-    task, stored = load_task(run_dir)
-    entry = choose(_read(Path(run_dir) / BEST), genome_id)
+    spec = spec_from_run_dir(run_dir)
+    task = load_task_class(spec.task_name)(spec.config)
+    entry = choose(read_json(Path(run_dir) / BEST), genome_id)
     genome = task.decode_genome(entry["genome"])
     logged = {int(k): [float(x) for x in v] for k, v in (entry.get("values") or {}).items()}
     if env is not None and env not in task.environments:
@@ -89,7 +73,7 @@ def replay(
     envs = sorted(logged) or [env if env is not None else task.environments[0]]
     if env is not None and env not in envs:
         envs.append(env)
-    seed = int(stored["config"]["seed"])
+    seed = spec.seed
     if gui is None:
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         gui = gif is None and display and isinstance(task, SimulatedTask)

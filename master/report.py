@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from common.errors import BadInput
-from master.rundir import CONFIG, EVENTS, SUMMARY
+from master.rundir import CONFIG, EVENTS, SUMMARY, read_json
 
 Event = dict[str, Any]
 BASELINE = "ws0bs0"
@@ -72,15 +72,6 @@ def parse_event_lines(lines: Iterable[str]) -> tuple[list[Event], int]:
     return events, bad
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BadInput(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise BadInput(f"{path}: cannot read JSON ({type(exc).__name__})") from None
-
-
 def load_run(run_dir: Path) -> RunData:
     """Read a run directory; raises BadInput (one line, naming the file) when it is unusable."""
     run_dir = Path(run_dir)
@@ -97,12 +88,12 @@ def load_run(run_dir: Path) -> RunData:
     if not events:
         detail = f" ({bad} malformed lines)" if bad else ""
         raise BadInput(f"{events_path}: no events{detail}")
-    spec = _read_json(run_dir / CONFIG)
+    spec = read_json(run_dir / CONFIG)
     if not isinstance(spec, dict):
         raise BadInput(f"{run_dir / CONFIG}: not a JSON object")
     summary: dict[str, Any] | None = None
     if (run_dir / SUMMARY).exists():
-        loaded = _read_json(run_dir / SUMMARY)
+        loaded = read_json(run_dir / SUMMARY)
         if not isinstance(loaded, dict):
             raise BadInput(f"{run_dir / SUMMARY}: not a JSON object")
         summary = loaded

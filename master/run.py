@@ -71,19 +71,17 @@ def resolve_spec(
 
 def spec_from_run_dir(run_dir: Path) -> RunSpec:
     """The spec a run directory was started with (its config.json)."""
-    import json
+    from master.rundir import CONFIG, read_json
 
-    path = Path(run_dir) / "config.json"
+    path = Path(run_dir) / CONFIG
+    stored = read_json(path)
     try:
-        stored = json.loads(path.read_text(encoding="utf-8"))
         load_task_class(stored["task"])
         return RunSpec(
             stored["task"], stored["preset"], Stopping.parse(stored["stopping"]), stored["config"]
         )
-    except FileNotFoundError:
-        raise BadInput(f"{path}: no such file (is this a run directory?)") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise BadInput(f"{path}: unreadable run config ({exc})") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise BadInput(f"{path}: unusable run config ({type(exc).__name__}: {exc})") from None
 
 
 def build(spec: RunSpec) -> tuple[Task, Search]:

@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from common.errors import BadInput
+
 SUMMARY = "summary.json"
 CONFIG = "config.json"
 EVENTS = "events.jsonl"
@@ -56,6 +58,16 @@ class RunDir:
 
     def close(self) -> None:
         self._events.close()
+
+
+def read_json(path: Path) -> Any:
+    """A JSON file of a run directory; bad input (one line naming the file) when unusable."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BadInput(f"{path}: no such file (is this a run directory?)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
 
 
 def read_events(path: Path) -> list[dict[str, Any]]:

@@ -38,7 +38,8 @@ class _Bar:
         if rows.size == 0:
             rows = np.zeros((0, n_objectives))
         self.rows = rows
-        if rows.shape[0]:
+        self.count = rows.shape[0]
+        if self.count:
             col_max = rows.max(axis=0)
             self.guard = [rounding_guard(float(x)) for x in col_max]
             # u_k + guard_k >= col_max_k for some k  =>  nobody dominates u
@@ -110,6 +111,7 @@ def evaluate(
                 total[k] += row[k]
         return total
 
+    watched = bar_source is not None  # a live front may still arrive
     for position, env in enumerate(job.envs):
         const = other_envs_sum(env)
         sums = [0.0] * n_obj
@@ -132,7 +134,7 @@ def evaluate(
                 done += 1
                 if on_step is not None:
                     on_step()
-                if first_dominated is None:
+                if first_dominated is None and (watched or bar.count):
                     if bar_source is not None:
                         fresher = bar_source()
                         if fresher is not None:
@@ -167,10 +169,10 @@ def evaluate(
     else:
         # exact per-environment values: coupled objectives are re-attributed, and known
         # environments whose values change with the training set come back corrected
-        finished = task.finish_values(
+        exact = task.finish_values(
             {**job.known, **values}, {**job.known_extras, **extras}, job.training_set
         )
-        values = {e: v for e, v in finished.items() if e in in_order or v != job.known.get(e)}
+        values = {e: v for e, v in exact.items() if e in in_order or v != job.known.get(e)}
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,
