@@ -21,6 +21,17 @@ app = typer.Typer(
 )
 
 
+# The options `evo run`, `evo-master` (and partly `evo check`, `evo bench`) share.
+TaskArg = Annotated[str, typer.Argument(help="quadruped, arm, symreg, or module:Class")]
+SeedOpt = Annotated[int | None, typer.Option(help="run seed (overrides config)")]
+StoppingOpt = Annotated[str, typer.Option(help="both, within, between or none")]
+PresetOpt = Annotated[str, typer.Option(help="paper, small or tiny")]
+ConfigOpt = Annotated[Path | None, typer.Option(help="TOML or JSON config file")]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")]
+OutOpt = Annotated[Path | None, typer.Option(help="run directory")]
+QuietOpt = Annotated[bool, typer.Option(help="no progress display")]
+
+
 @app.callback()
 def _root() -> None:
     """Evolution with provably safe early stopping (Bongard 2011)."""
@@ -28,18 +39,18 @@ def _root() -> None:
 
 @app.command()
 def run(
-    task: Annotated[str, typer.Argument(help="quadruped, arm, symreg, or module:Class")],
+    task: TaskArg,
     workers: Annotated[int, typer.Option(min=0, help="local worker processes; 0: serial")] = 3,
-    seed: Annotated[int | None, typer.Option(help="run seed (overrides config)")] = None,
-    stopping: Annotated[str, typer.Option(help="both, within, between or none")] = "both",
-    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "paper",
-    config: Annotated[Path | None, typer.Option(help="TOML or JSON config file")] = None,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")] = None,
-    out: Annotated[Path | None, typer.Option(help="run directory")] = None,
+    seed: SeedOpt = None,
+    stopping: StoppingOpt = "both",
+    preset: PresetOpt = "paper",
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    out: OutOpt = None,
     deterministic: Annotated[
         bool, typer.Option(help="serial synchronous mode of the exactness invariant")
     ] = False,
-    quiet: Annotated[bool, typer.Option(help="no progress display")] = False,
+    quiet: QuietOpt = False,
 ) -> None:
     """Run one experiment on this machine."""
     from master.run import default_out_dir, resolve_spec, run_serial
@@ -65,7 +76,7 @@ def _print_result(out_dir: Path, result: dict) -> None:
 
 
 def master(
-    task: Annotated[str, typer.Argument(help="quadruped, arm, symreg, or module:Class")],
+    task: TaskArg,
     run_id: Annotated[str, typer.Option(help="run id: the key space evo/<run-id>/...")],
     listen: Annotated[
         list[str] | None, typer.Option(help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
@@ -75,15 +86,15 @@ def master(
     ] = None,
     zenoh_config: Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")] = None,
     resume: Annotated[Path | None, typer.Option(help="continue the run in this directory")] = None,
-    seed: Annotated[int | None, typer.Option(help="run seed (overrides config)")] = None,
-    stopping: Annotated[str, typer.Option(help="both, within, between or none")] = "both",
-    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "paper",
-    config: Annotated[Path | None, typer.Option(help="TOML or JSON config file")] = None,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")] = None,
-    out: Annotated[Path | None, typer.Option(help="run directory")] = None,
+    seed: SeedOpt = None,
+    stopping: StoppingOpt = "both",
+    preset: PresetOpt = "paper",
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    out: OutOpt = None,
     mode: Annotated[str, typer.Option(help="zenoh mode: peer or router")] = "peer",
     lease_ms: Annotated[int | None, typer.Option(help="zenoh link lease (ms)")] = None,
-    quiet: Annotated[bool, typer.Option(help="no progress display")] = False,
+    quiet: QuietOpt = False,
 ) -> None:
     """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
     from common.zsession import Keys, session_config
@@ -188,8 +199,8 @@ def report(
 @app.command()
 def check(
     task: Annotated[str, typer.Argument(help="a registered task or module:Class")],
-    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "tiny",
-    set_: Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")] = None,
+    preset: PresetOpt = "tiny",
+    set_: SetOpt = None,
 ) -> None:
     """Check a task keeps the contract early stopping relies on (H <= hmax, determinism)."""
     from common.task_check import check_task
@@ -208,7 +219,7 @@ def check(
 def bench(
     task: Annotated[str, typer.Argument(help="quadruped or arm")],
     episodes: Annotated[int, typer.Option(min=1, help="episodes per measurement")] = 9,
-    preset: Annotated[str, typer.Option(help="paper, small or tiny")] = "paper",
+    preset: PresetOpt = "paper",
     json_: Annotated[bool, typer.Option("--json", help="print JSON only")] = False,
 ) -> None:
     """Evaluator steps/s against raw physics stepping of the same robot."""

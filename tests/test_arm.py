@@ -5,13 +5,11 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pybullet as p
 import pytest
+from cli_runner import evo
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -27,9 +25,6 @@ from common.tasks.arm import (
     shape_of,
 )
 from master.run import build, resolve_spec
-
-_SCRIPT = Path(sys.executable).with_name("evo")
-EVO = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "master.cli"]
 
 
 def make_task(preset: str = "tiny", **sets):
@@ -129,10 +124,6 @@ def test_a_finger_on_an_object_fires_its_tactile_and_its_ray_reads_nearer():
     assert link in touching
     assert ranges[1] > 0.9 and ranges[1] > free[1]
     task.close()
-
-
-def evo(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*EVO, *args], capture_output=True, text=True, timeout=300, check=False)
 
 
 @pytest.fixture(scope="module")

@@ -3,21 +3,11 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from cli_runner import evo
 
 # the installed console script next to this interpreter, as a user would call it
-_SCRIPT = Path(sys.executable).with_name("evo")
-EVO = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "master.cli"]
-
-
-def evo(*args: str, cwd: Path | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*EVO, *args], capture_output=True, text=True, timeout=timeout, cwd=cwd, check=False
-    )
 
 
 def test_symreg_tiny_exactness_pair(tmp_path):

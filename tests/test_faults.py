@@ -7,23 +7,13 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from cli_runner import command
 
 from master.embedded import free_loopback_port
-
-BIN = Path(sys.executable).parent
-
-
-def cmd(name: str) -> list[str]:
-    script = BIN / name
-    if script.exists():
-        return [str(script)]
-    module = "master.cli" if name == "evo-master" else "worker.service"
-    return [sys.executable, "-c", f"import sys; from {module} import *; sys.exit(main())"]
 
 
 def evaluations_logged(run_dir: Path) -> int:
@@ -53,7 +43,7 @@ class Cluster:
         self.workers: list[subprocess.Popen] = []
 
     def start_master(self, resume: bool = False) -> subprocess.Popen:
-        args = [*cmd("evo-master"), "quadruped", "--run-id", self.run_id]
+        args = [*command("evo-master"), "quadruped", "--run-id", self.run_id]
         args += ["--listen", self.endpoint, "--quiet"]
         if resume:
             args += ["--resume", str(self.out)]
@@ -66,7 +56,7 @@ class Cluster:
         return self.master
 
     def start_worker(self, i: int) -> subprocess.Popen:
-        args = [*cmd("evo-worker"), "--run-id", self.run_id, "--connect", self.endpoint]
+        args = [*command("evo-worker"), "--run-id", self.run_id, "--connect", self.endpoint]
         args += ["--id", f"w{i}"]
         proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         self.procs.append(proc)
@@ -154,11 +144,6 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
         assert w.returncode == 0
 
 
-def evo_cmd() -> list[str]:
-    script = BIN / "evo"
-    return [str(script)] if script.exists() else [sys.executable, "-m", "master.cli"]
-
-
 def test_embedded_runs_end_with_a_summary_and_symreg_matches_serial(tmp_path):
     common = ["--preset", "tiny", "--seed", "11", "--quiet"]
     runs = {
@@ -169,7 +154,7 @@ def test_embedded_runs_end_with_a_summary_and_symreg_matches_serial(tmp_path):
     summaries = {}
     for name, args in runs.items():
         res = subprocess.run(
-            [*evo_cmd(), *args, "--out", str(tmp_path / name)],
+            [*command("evo"), *args, "--out", str(tmp_path / name)],
             capture_output=True,
             text=True,
             timeout=180,
@@ -191,7 +176,9 @@ def test_ctrl_c_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path):
     args = ["run", "quadruped", "--preset", "tiny", "--workers", "2", "--quiet"]
     args += ["--set", "budget.evaluations=0", "--set", "thresholds=0.9,0.9,0.9"]
     args += ["--set", "checkpoint_s=0.5", "--out", str(out)]
-    proc = subprocess.Popen([*evo_cmd(), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [*command("evo"), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     try:
         wait_for(lambda: evaluations_logged(out) >= 20, 60, "20 evaluations")
         proc.send_signal(signal.SIGINT)

@@ -11,13 +11,11 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pytest
+from cli_runner import evo
 
 from common.rng import evaluation_rng
 from common.tasks.quadruped import JOINT_LIMITS, N_ENVS, QuadrupedTask, target_position
 from master.run import build, resolve_spec
-
-_SCRIPT = Path(sys.executable).with_name("evo")
-EVO = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "master.cli"]
 
 
 def make_task(preset: str = "tiny", **sets) -> QuadrupedTask:
@@ -104,10 +102,6 @@ def test_a_robot_near_the_target_scores_higher():
     far = np.mean(list(task.episode(genome, 5, evaluation_rng(0, 0, 5))), axis=0)
     assert np.all(far < 0.15)  # 10 m away: little signal
     task.close()
-
-
-def evo(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*EVO, *args], capture_output=True, text=True, timeout=300, check=False)
 
 
 @pytest.fixture(scope="module")

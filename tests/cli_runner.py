@@ -1,0 +1,33 @@
+"""The commands as a user calls them: the console scripts next to this interpreter."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+_FALLBACK = {
+    "evo": [sys.executable, "-m", "master.cli"],
+    "evo-master": [
+        sys.executable,
+        "-c",
+        "import sys; from master.cli import master_main; sys.exit(master_main())",
+    ],
+    "evo-worker": [sys.executable, "-m", "worker.service"],
+}
+
+
+def command(name: str) -> list[str]:
+    script = Path(sys.executable).with_name(name)
+    return [str(script)] if script.exists() else list(_FALLBACK[name])
+
+
+def evo(*args: str, cwd: Path | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*command("evo"), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        check=False,
+    )
