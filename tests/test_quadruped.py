@@ -31,6 +31,7 @@ def traced(task: QuadrupedTask, genome, env: int, genome_id: int = 3):
 
 TRACE_SNIPPET = """
 import sys, numpy as np
+sys.path.insert(0, "tests")  # the helpers conftest.py makes importable
 from tests.test_quadruped import make_task, traced
 task = make_task(steps_per_env=200)
 genome = task.random_genome(np.random.default_rng(11))
