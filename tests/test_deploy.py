@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from harness import drive
 
 from common.errors import BadInput
 from common.zsession import Keys, session_config
@@ -113,14 +114,7 @@ def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     t.join(timeout=30)
     assert got == [0]
     good = Worker(keys, session_config("client", [], [endpoint], right), "good")
-    thread = threading.Thread(target=good.run, daemon=True)
-    thread.start()
-    try:
-        summary = master.run()
-    finally:
-        master.close()
-        thread.join(timeout=10)
-        good.close()
+    summary = drive(master, [good])
     assert summary["evaluations"] == 40 and good.stats.jobs >= 40
 
 

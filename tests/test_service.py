@@ -8,6 +8,7 @@ import time
 
 import msgpack
 import zenoh
+from harness import drive
 
 from common.errors import BadInput
 from common.wire import SCHEMA_VERSION, encode
@@ -21,17 +22,6 @@ from worker.service import Worker
 TASK = "synthetic:SyntheticTask"
 
 
-def start_workers(keys, endpoint, n, **kw):
-    workers = [
-        Worker(keys, session_config("client", [], [endpoint]), f"w{i}", get_timeout_s=3.0, **kw)
-        for i in range(n)
-    ]
-    threads = [threading.Thread(target=w.run, daemon=True) for w in workers]
-    for t in threads:
-        t.start()
-    return workers, threads
-
-
 def serve(tmp_path, sets, n_workers=3, run_id="t1", before_run=None, **worker_kw):
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     spec = resolve_spec(TASK, "tiny", "both", None, sets, seed=3)
@@ -39,19 +29,14 @@ def serve(tmp_path, sets, n_workers=3, run_id="t1", before_run=None, **worker_kw
     master = MasterService(
         spec, tmp_path / "run", keys, session_config("peer", [endpoint], []), show_progress=False
     )
-    workers, threads = start_workers(keys, endpoint, n_workers, **worker_kw)
-    try:
-        if before_run is not None:
-            before_run(endpoint, keys)
-        summary = master.run()
-    finally:
-        master.close()
-        for t in threads:
-            t.join(timeout=10)
-        for w in workers:
-            w.close()
-    assert not any(t.is_alive() for t in threads), "a worker did not hear 'done'"
-    return summary, workers
+    workers = [
+        Worker(
+            keys, session_config("client", [], [endpoint]), f"w{i}", get_timeout_s=3.0, **worker_kw
+        )
+        for i in range(n_workers)
+    ]
+    hook = None if before_run is None else (lambda: before_run(endpoint, keys))
+    return drive(master, workers, hook), workers
 
 
 def test_every_job_is_evaluated_exactly_once(tmp_path):
@@ -142,12 +127,5 @@ def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     good = Worker(
         keys, session_config("client", [], [endpoint], worker_cfg("right-password")), "ok"
     )
-    thread = threading.Thread(target=good.run, daemon=True)
-    thread.start()
-    try:
-        summary = master.run()
-    finally:
-        master.close()
-        thread.join(timeout=10)
-        good.close()
+    summary = drive(master, [good])
     assert summary["evaluations"] == 30 and good.stats.jobs >= 30
