@@ -80,7 +80,7 @@ class MasterService:
         self.in_flight: dict[int, InFlight] = {}
         self.parked: deque[tuple[float, Any, str]] = deque()
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self.workers: set[str] = set()
+        self.workers_seen: set[str] = set()  # every worker that ever joined, for the summary
         # this master incarnation: a resumed master ignores results of jobs its dead
         # predecessor issued, whose ids it reuses
         self.issuer = uuid.uuid4().hex[:12]
@@ -177,6 +177,8 @@ class MasterService:
         result["drop_reasons"] = dict(self.counters.drop_reasons)
         result["lease_expired"] = self.counters.lease_expired
         result["workers_lost"] = self.counters.workers_lost
+        result["workers_seen"] = len(self.workers_seen)
+        result["jobs_sent"] = self.counters.jobs_sent
         result["run_id"] = self.keys.run_id
         return result
 
@@ -212,7 +214,7 @@ class MasterService:
         elif kind == "heartbeat":
             self._on_heartbeat(data)
         elif kind == "joined":
-            self.workers.add(data)
+            self.workers_seen.add(data)
             self.gone.discard(data)
         elif kind == "gone":
             self._on_worker_gone(data)
@@ -274,7 +276,6 @@ class MasterService:
                 entry.deadline = deadline
 
     def _on_worker_gone(self, worker: str) -> None:
-        self.workers.discard(worker)
         self.gone.add(worker)
         # its parked requests would hand jobs to nobody
         self.parked = deque(entry for entry in self.parked if entry[2] != worker)

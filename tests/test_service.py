@@ -52,6 +52,7 @@ def test_every_job_is_evaluated_exactly_once(tmp_path):
     extra = summary["void_stops"] + summary["dropped_results"] + 2 * len(workers)
     assert 150 <= done <= 150 + extra
     assert sum(1 for w in workers if w.stats.jobs > 0) >= 2  # the work was shared
+    assert summary["workers_seen"] == 3 and summary["jobs_sent"] >= 150
 
 
 def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
