@@ -171,7 +171,17 @@ class SymbolicRegressionTask(Task):
         "crossover_rate": Field(float, 1.0, 0.0, 1.0, "probability a pair is crossed"),
     }
     presets: ClassVar[dict[str, dict[str, Any]]] = {
-        "paper": {"population": 2000, "steps_per_env": 1, "mutation_rate": 1.0},
+        # The paper's setup; it states no depth cap for evolved trees, 8 keeps bloat bounded.
+        "paper": {
+            "population": 2000,
+            "points": 50,
+            "generations": 50,
+            "target_depth": 7,
+            "max_depth": 8,
+            "vector_length": 1000,
+            "steps_per_env": 1,
+            "mutation_rate": 1.0,
+        },
         "small": {
             "population": 300,
             "points": 30,
