@@ -20,11 +20,11 @@ import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-from common.zsession import Keys, session_config
-from master.embedded import free_loopback_port, worker_command
-from master.run import resolve_spec
-from master.rundir import read_events
-from master.service import MasterService
+from evo_iupg.common.transport.session import Keys, session_config
+from evo_iupg.master.embedded import free_loopback_port, worker_command
+from evo_iupg.master.run import resolve_spec
+from evo_iupg.master.rundir import read_events
+from evo_iupg.master.service import MasterService
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))  # the synthetic task used for trivial jobs

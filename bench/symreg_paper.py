@@ -28,8 +28,8 @@ def run_path(out: Path, depth: int, seed: int, mode: str) -> Path:
 
 
 def one_run(args: tuple[Path, int, int, str]) -> str:
-    from master.run import build, resolve_spec
-    from worker.evaluator import evaluate
+    from evo_iupg.common.core.evaluator import evaluate
+    from evo_iupg.master.run import build, resolve_spec
 
     out, depth, seed, mode = args
     sets = {"target_depth": str(depth)}

@@ -17,10 +17,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-
-from master.analysis import fit
-from master.run import build, resolve_spec
-from worker.evaluator import evaluate
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.master.analysis import fit
+from evo_iupg.master.run import build, resolve_spec
 
 
 def one_run(args: tuple[int, str, dict[str, str]]) -> dict:

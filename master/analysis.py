@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from common.accounting import VARIANTS
-from common.errors import BadInput
-from master.rundir import SUMMARY, read_json
+from evo_iupg.common.core.accounting import VARIANTS
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.master.rundir import SUMMARY, read_json
 
 LABELS = {
     "ws0bs0": "no stopping",

@@ -8,9 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from common.accounting import VARIANTS, envs_by_variant, variant_steps
-from common.jobs import Result
+from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant, variant_steps
+from evo_iupg.common.core.jobs import Result
 
 
 @dataclass

@@ -1,4 +1,7 @@
-"""The ``evo`` command line (typer). Bad input: one line on stderr, exit code 2."""
+"""The command line: ``evo``, ``evo-master`` and ``evo-worker`` (typer).
+
+Bad input: one line on stderr, exit code 2; no traceback.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +10,48 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from evo_iupg.common.core.config import parse_assignments
+from evo_iupg.common.core.errors import BadInput
 
-from common.cli import run_typer_app
-from common.config import parse_assignments
-from common.errors import BadInput
+try:  # typer < 0.20 depends on click; later releases vendor it
+    from click.exceptions import ClickException as _CliError
+except ImportError:  # pragma: no cover - depends on the installed typer
+    from typer import TyperException as _CliError
+
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
+    """Run ``app``; map bad input to one line on stderr and exit code 2, never a traceback."""
+    args = sys.argv[1:] if argv is None else argv
+    if not args:
+        args = ["--help"]
+    try:
+        # without standalone mode typer returns the code of a typer.Exit (and 130 for Ctrl-C)
+        code = app(args=args, standalone_mode=False, prog_name=prog)
+    except BadInput as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except _CliError as exc:
+        message = " ".join(exc.format_message().split())
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return exc.exit_code
+    except typer.Exit as exc:
+        return exc.exit_code
+    except typer.Abort:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted (summary written)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if isinstance(code, int) and not isinstance(code, bool):
+        if code == EXIT_INTERRUPTED:
+            print(f"{prog}: interrupted (checkpoint and summary written)", file=sys.stderr)
+        return code
+    return 0
+
 
 app = typer.Typer(
     add_completion=False,
@@ -30,6 +71,8 @@ ConfigOpt = Annotated[Path | None, typer.Option(help="TOML or JSON config file")
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")]
 OutOpt = Annotated[Path | None, typer.Option(help="run directory")]
 QuietOpt = Annotated[bool, typer.Option(help="no progress display")]
+ZenohConfigOpt = Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")]
+LeaseOpt = Annotated[int | None, typer.Option(help="zenoh link lease (ms)")]
 
 
 @app.callback()
@@ -53,12 +96,12 @@ def run(
     quiet: QuietOpt = False,
 ) -> None:
     """Run one experiment on this machine."""
-    from master.run import default_out_dir, resolve_spec, run_serial
+    from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial
 
     spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)
     out_dir = out or default_out_dir(spec)
     if workers > 0 and not deterministic:
-        from master.embedded import run_embedded
+        from evo_iupg.master.embedded import run_embedded
 
         result = run_embedded(spec, out_dir, workers, show_progress=not quiet)
     else:
@@ -84,7 +127,7 @@ def master(
     connect: Annotated[
         list[str] | None, typer.Option(help="endpoint to connect to (a router)")
     ] = None,
-    zenoh_config: Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")] = None,
+    zenoh_config: ZenohConfigOpt = None,
     resume: Annotated[Path | None, typer.Option(help="continue the run in this directory")] = None,
     seed: SeedOpt = None,
     stopping: StoppingOpt = "both",
@@ -93,13 +136,13 @@ def master(
     set_: SetOpt = None,
     out: OutOpt = None,
     mode: Annotated[str, typer.Option(help="zenoh mode: peer or router")] = "peer",
-    lease_ms: Annotated[int | None, typer.Option(help="zenoh link lease (ms)")] = None,
+    lease_ms: LeaseOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
-    from common.zsession import Keys, session_config
-    from master.run import default_out_dir, resolve_spec, spec_from_run_dir
-    from master.service import MasterService
+    from evo_iupg.common.transport.session import Keys, session_config
+    from evo_iupg.master.run import default_out_dir, resolve_spec, spec_from_run_dir
+    from evo_iupg.master.service import MasterService
 
     if mode not in ("peer", "router"):
         raise BadInput(f"--mode {mode!r}: must be peer or router")
@@ -132,18 +175,61 @@ master_app = typer.Typer(
 master_app.command()(master)
 
 
-def _register_worker() -> None:
-    from worker.service import worker
+def worker(
+    connect: Annotated[
+        list[str], typer.Option(help="master endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    ],
+    run_id: Annotated[str, typer.Option(help="run id of the master")] = "default",
+    zenoh_config: ZenohConfigOpt = None,
+    worker_id: Annotated[str | None, typer.Option("--id", help="worker id")] = None,
+    max_idle_s: Annotated[
+        float, typer.Option(min=0, help="exit after this long without work (0: never)")
+    ] = 0.0,
+    lease_ms: LeaseOpt = None,
+    prefetch: Annotated[
+        bool, typer.Option(help="ask for the next job while evaluating this one")
+    ] = True,
+    verbose: Annotated[bool, typer.Option(help="log each message problem")] = False,
+) -> None:
+    """Evaluate jobs of a running evo-master until it says the run is done."""
+    import logging
+    import time
 
-    app.command("worker")(worker)
+    from evo_iupg.common.transport.session import Keys, session_config
+    from evo_iupg.worker.service import Worker
+
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s"
+    )
+    keys = Keys(run_id)
+    config = session_config(
+        "client", listen=[], connect=connect, config_file=zenoh_config, lease_ms=lease_ms
+    )
+    with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch) as w:
+        jobs = w.run()
+        wall = time.perf_counter() - w.stats.started
+        print(
+            f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.3f} s of "
+            f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
+            f"dropped messages {w.stats.dropped_messages}"
+        )
 
 
-_register_worker()
+app.command("worker")(worker)
+worker_app = typer.Typer(
+    add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
+)
+worker_app.command()(worker)
 
 
 def master_main() -> int:
     """Entry point of ``evo-master``."""
     return run_typer_app(master_app, "evo-master")
+
+
+def worker_main() -> int:
+    """Entry point of ``evo-worker``."""
+    return run_typer_app(worker_app, "evo-worker")
 
 
 @app.command()
@@ -159,7 +245,7 @@ def replay(
     ] = None,
 ) -> None:
     """Re-simulate a stored genome; check it reproduces its logged values."""
-    from master.replay import replay as do_replay
+    from evo_iupg.master.replay import replay as do_replay
 
     result = do_replay(run_dir, genome, env, gif, gui=gui)
     for e, v in sorted(result.values.items()):
@@ -184,8 +270,8 @@ def report(
 ) -> None:
     """Figures (PNG, SVG) and a text summary of each run; with several runs of one task also
     the cost of shaping per stopping variant across them (Fig. 5, Table II)."""
-    from master.analysis import write_aggregate
-    from master.report import write_report
+    from evo_iupg.master.analysis import write_aggregate
+    from evo_iupg.master.report import write_report
 
     for run_dir in run_dirs:
         target = out / run_dir.name if out is not None and len(run_dirs) > 1 else out
@@ -203,8 +289,8 @@ def check(
     set_: SetOpt = None,
 ) -> None:
     """Check a task keeps the contract early stopping relies on (H <= hmax, determinism)."""
-    from common.task_check import check_task
-    from master.run import build, resolve_spec
+    from evo_iupg.common.core.task_check import check_task
+    from evo_iupg.master.run import build, resolve_spec
 
     spec = resolve_spec(task, preset, "none", None, parse_assignments(set_ or []), None)
     problems = check_task(build(spec)[0])
@@ -225,12 +311,12 @@ def bench(
     """Evaluator steps/s against raw physics stepping of the same robot."""
     import json as json_module
 
-    from master.run import build, resolve_spec
-    from worker.bench import bench as measure
+    from evo_iupg.master.run import build, resolve_spec
+    from evo_iupg.worker.bench import bench as measure
 
     spec = resolve_spec(task, preset, "both", None, {}, None)
     sim_task, _ = build(spec)
-    from common.sim import SimulatedTask
+    from evo_iupg.common.tasks.sim import SimulatedTask
 
     if not isinstance(sim_task, SimulatedTask):
         raise BadInput(f"task {task} has no physics to benchmark")

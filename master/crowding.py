@@ -28,12 +28,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from common.bound import fitness
-from common.jobs import Job, Result
-from common.ordering import recency_order
-from common.tasks.symreg import SymbolicRegressionTask
-from master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
+from evo_iupg.common.core.bound import fitness
+from evo_iupg.common.core.jobs import Job, Result
+from evo_iupg.common.core.ordering import recency_order
+from evo_iupg.common.tasks.symreg import SymbolicRegressionTask
+from evo_iupg.master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
 
 
 @dataclass

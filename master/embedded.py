@@ -17,9 +17,9 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from common.zsession import Keys, session_config
-from master.run import RunSpec
-from master.service import MasterService
+from evo_iupg.common.transport.session import Keys, session_config
+from evo_iupg.master.run import RunSpec
+from evo_iupg.master.service import MasterService
 
 
 def free_loopback_port() -> int:
@@ -32,7 +32,8 @@ def worker_command(run_id: str, endpoint: str, index: int) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "worker.service",
+        "evo_iupg.master.cli",
+        "worker",
         "--run-id",
         run_id,
         "--connect",

@@ -24,13 +24,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from common.bound import fitness
-from common.dominance import Front
-from common.jobs import Job, Result
-from common.ordering import EnvironmentOrder, recency_order
-from common.task import Task
-from master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
+from evo_iupg.common.core.bound import fitness
+from evo_iupg.common.core.dominance import Front
+from evo_iupg.common.core.jobs import Job, Result
+from evo_iupg.common.core.ordering import EnvironmentOrder, recency_order
+from evo_iupg.common.core.task import Task
+from evo_iupg.master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
 
 PENDING, FULL, STOPPED, STALE = "pending", "full", "stopped", "stale"
 

@@ -16,14 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from common.bound import env_value
-from common.errors import BadInput
-from common.rng import evaluation_rng
-from common.sim import SimulatedTask
-from common.task import load_task_class
-from master.run import spec_from_run_dir
-from master.rundir import BEST, read_json
+from evo_iupg.common.core.bound import env_value
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.core.task import load_task_class
+from evo_iupg.common.tasks.sim import SimulatedTask
+from evo_iupg.master.run import spec_from_run_dir
+from evo_iupg.master.rundir import BEST, read_json
 
 
 @dataclass

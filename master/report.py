@@ -25,9 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from common.errors import BadInput
-from master.rundir import CONFIG, EVENTS, SUMMARY, read_json
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.master.rundir import CONFIG, EVENTS, SUMMARY, read_json
 
 Event = dict[str, Any]
 BASELINE = "ws0bs0"

@@ -7,16 +7,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from common.config import read_config_file, resolve
-from common.errors import BadInput
-from common.jobs import Stopping
-from common.rng import master_rng
-from common.task import Task, load_task_class
-from master.crowding import DeterministicCrowding
-from master.pareto_ga import ParetoShapingGA
-from master.progress import Progress
-from master.rundir import RunDir
-from worker.evaluator import evaluate
+from evo_iupg.common.core.config import read_config_file, resolve
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Stopping
+from evo_iupg.common.core.rng import master_rng
+from evo_iupg.common.core.task import Task, load_task_class
+from evo_iupg.master.crowding import DeterministicCrowding
+from evo_iupg.master.pareto_ga import ParetoShapingGA
+from evo_iupg.master.progress import Progress
+from evo_iupg.master.rundir import RunDir
 
 Search = ParetoShapingGA | DeterministicCrowding
 
@@ -71,7 +71,7 @@ def resolve_spec(
 
 def spec_from_run_dir(run_dir: Path) -> RunSpec:
     """The spec a run directory was started with (its config.json)."""
-    from master.rundir import CONFIG, read_json
+    from evo_iupg.master.rundir import CONFIG, read_json
 
     path = Path(run_dir) / CONFIG
     stored = read_json(path)

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from common.errors import BadInput
+from evo_iupg.common.core.errors import BadInput
 
 SUMMARY = "summary.json"
 CONFIG = "config.json"

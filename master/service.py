@@ -27,15 +27,14 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
-from common.errors import BadInput
-from common.jobs import Job
-from common.task import Task
-from common.wire import WireError, decode, encode, job_to_wire, result_from_wire
-from common.zsession import Keys, open_session
-from master.progress import Progress
-from master.run import RunSpec, Search, best_genomes, build, summary
-from master.rundir import EVENTS, RunDir
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.jobs import Job
+from evo_iupg.common.core.task import Task
+from evo_iupg.common.transport.session import Keys, open_session
+from evo_iupg.common.transport.wire import WireError, decode, encode, job_to_wire, result_from_wire
+from evo_iupg.master.progress import Progress
+from evo_iupg.master.run import RunSpec, Search, best_genomes, build, summary
+from evo_iupg.master.rundir import EVENTS, RunDir
 
 log = logging.getLogger("evo.master")
 

@@ -7,13 +7,13 @@ import sys
 from pathlib import Path
 
 _FALLBACK = {
-    "evo": [sys.executable, "-m", "master.cli"],
+    "evo": [sys.executable, "-m", "evo_iupg.master.cli"],
     "evo-master": [
         sys.executable,
         "-c",
-        "import sys; from master.cli import master_main; sys.exit(master_main())",
+        "import sys; from evo_iupg.master.cli import master_main; sys.exit(master_main())",
     ],
-    "evo-worker": [sys.executable, "-m", "worker.service"],
+    "evo-worker": [sys.executable, "-m", "evo_iupg.master.cli", "worker"],
 }
 
 

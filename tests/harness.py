@@ -5,8 +5,8 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
-from master.service import MasterService
-from worker.service import Worker
+from evo_iupg.master.service import MasterService
+from evo_iupg.worker.service import Worker
 
 
 def drive(

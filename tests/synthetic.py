@@ -11,11 +11,10 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-
-from common.bound import Objective
-from common.config import Field
-from common.genome import BoxSpace, GeneBlock
-from common.task import Episode, Task
+from evo_iupg.common.core.bound import Objective
+from evo_iupg.common.core.config import Field
+from evo_iupg.common.core.genome import BoxSpace, GeneBlock
+from evo_iupg.common.core.task import Episode, Task
 
 N_ENVS = 4
 N_OBJ = 2

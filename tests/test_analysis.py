@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from common.accounting import VARIANTS
-from common.errors import BadInput
-from master.analysis import shaping_costs, write_aggregate
+from evo_iupg.common.core.accounting import VARIANTS
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.master.analysis import shaping_costs, write_aggregate
 
 
 def summary(costs_by_variant, task="quadruped"):

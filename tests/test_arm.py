@@ -10,12 +10,9 @@ import numpy as np
 import pybullet as p
 import pytest
 from cli_runner import evo
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from common.bound import bound
-from common.rng import evaluation_rng
-from common.tasks.arm import (
+from evo_iupg.common.core.bound import bound
+from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.tasks.arm import (
     JOINT_LIMITS,
     N_ENVS,
     N_HIDDEN,
@@ -24,7 +21,9 @@ from common.tasks.arm import (
     sense,
     shape_of,
 )
-from master.run import build, resolve_spec
+from evo_iupg.master.run import build, resolve_spec
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def make_task(preset: str = "tiny", **sets):

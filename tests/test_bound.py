@@ -5,10 +5,9 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+from evo_iupg.common.core.bound import bound, bound_from_known, env_value, fitness
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.bound import bound, bound_from_known, env_value, fitness
 
 unit = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
 

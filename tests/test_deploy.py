@@ -11,14 +11,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.transport.session import Keys, session_config
+from evo_iupg.master.embedded import free_loopback_port
+from evo_iupg.master.run import resolve_spec
+from evo_iupg.master.service import MasterService
+from evo_iupg.worker.service import Worker
 from harness import drive
-
-from common.errors import BadInput
-from common.zsession import Keys, session_config
-from master.embedded import free_loopback_port
-from master.run import resolve_spec
-from master.service import MasterService
-from worker.service import Worker
 
 ROOT = Path(__file__).parent.parent
 DEPLOY = ROOT / "deploy"

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from evo_iupg.common.core.dominance import Front, dominated_by_any, dominates, non_dominated_mask
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.dominance import Front, dominated_by_any, dominates, non_dominated_mask
 
 # few distinct levels so that ties (which must never dominate) are common
 level = st.sampled_from([0.0, 0.25, 0.5, 0.75, 1.0])

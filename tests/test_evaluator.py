@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from evo_iupg.common.core.accounting import variant_steps
+from evo_iupg.common.core.bound import fitness
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
+from evo_iupg.common.core.rng import master_rng
 from synthetic import SyntheticTask
-
-from common.accounting import variant_steps
-from common.bound import fitness
-from common.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
-from common.rng import master_rng
-from worker.evaluator import evaluate
 
 SEED = 5
 MODES = ("none", "within", "between", "both")
@@ -152,7 +151,7 @@ def test_unstoppable_jobs_ignore_a_live_bar_too(task):
 def test_a_stale_front_of_the_same_epoch_never_stops_what_the_current_would_not(task):
     """Within an epoch the front only gains members that dominate or join it, so the region
     it dominates only grows: an older front is more lenient, never unsafe."""
-    from common.dominance import Front
+    from evo_iupg.common.core.dominance import Front
 
     rng = master_rng(9)
     checked = 0

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import pytest
 from cli_runner import command
-
-from master.embedded import free_loopback_port
+from evo_iupg.master.embedded import free_loopback_port
 
 
 def evaluations_logged(run_dir: Path) -> int:

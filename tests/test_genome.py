@@ -1,10 +1,9 @@
 from __future__ import annotations
 
 import numpy as np
+from evo_iupg.common.core.genome import BoxSpace, GeneBlock
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.genome import BoxSpace, GeneBlock
 
 SPACE = BoxSpace.of(
     [GeneBlock("tau", 10, 1e-4, 1.0), GeneBlock("w", 30, -16.0, 16.0), GeneBlock("th", 5, -4, 4)]

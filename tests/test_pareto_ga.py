@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import pytest
-
-from common.accounting import VARIANTS
-from master.run import build, resolve_spec
-from worker.evaluator import evaluate
+from evo_iupg.common.core.accounting import VARIANTS
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.master.run import build, resolve_spec
 
 TASK = "synthetic:SyntheticTask"
 

@@ -7,16 +7,15 @@ import time
 
 import numpy as np
 import zenoh
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Job, Stopping
+from evo_iupg.common.transport.session import Keys, open_session, session_config
+from evo_iupg.common.transport.wire import encode, result_to_wire
+from evo_iupg.master.embedded import free_loopback_port
+from evo_iupg.master.run import build, resolve_spec
+from evo_iupg.master.service import InFlight, MasterService
+from evo_iupg.worker.service import Worker
 from synthetic import SyntheticTask
-
-from common.jobs import Job, Stopping
-from common.wire import encode, result_to_wire
-from common.zsession import Keys, open_session, session_config
-from master.embedded import free_loopback_port
-from master.run import build, resolve_spec
-from master.service import InFlight, MasterService
-from worker.evaluator import evaluate
-from worker.service import Worker
 
 TASK = "synthetic:SyntheticTask"
 

@@ -12,10 +12,9 @@ import numpy as np
 import pybullet as p
 import pytest
 from cli_runner import evo
-
-from common.rng import evaluation_rng
-from common.tasks.quadruped import JOINT_LIMITS, N_ENVS, QuadrupedTask, target_position
-from master.run import build, resolve_spec
+from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.tasks.quadruped import JOINT_LIMITS, N_ENVS, QuadrupedTask, target_position
+from evo_iupg.master.run import build, resolve_spec
 
 
 def make_task(preset: str = "tiny", **sets) -> QuadrupedTask:

@@ -9,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from common.errors import BadInput
-from master.report import (
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.master.report import (
     envs_started,
     evaluations,
     fig3_series,
@@ -27,7 +26,7 @@ from master.report import (
     steps_per_genome,
     write_report,
 )
-from master.run import resolve_spec, run_serial
+from evo_iupg.master.run import resolve_spec, run_serial
 
 SYNTHETIC = "synthetic:SyntheticTask"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -8,16 +8,15 @@ import time
 
 import msgpack
 import zenoh
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.transport.session import Keys, open_session, session_config
+from evo_iupg.common.transport.wire import SCHEMA_VERSION, encode
+from evo_iupg.master.embedded import free_loopback_port
+from evo_iupg.master.run import resolve_spec
+from evo_iupg.master.rundir import read_events
+from evo_iupg.master.service import MasterService
+from evo_iupg.worker.service import Worker
 from harness import drive
-
-from common.errors import BadInput
-from common.wire import SCHEMA_VERSION, encode
-from common.zsession import Keys, open_session, session_config
-from master.embedded import free_loopback_port
-from master.run import resolve_spec
-from master.rundir import read_events
-from master.service import MasterService
-from worker.service import Worker
 
 TASK = "synthetic:SyntheticTask"
 

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.tasks.symreg import ADD, CONST, COS, SIN, SymbolicRegressionTask, Tree, X, grow
+from evo_iupg.common.tasks.symreg import evaluate_tree as run_tree
+from evo_iupg.master.run import build, resolve_spec
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from common.tasks.symreg import ADD, CONST, COS, SIN, SymbolicRegressionTask, Tree, X, grow
-from common.tasks.symreg import evaluate_tree as run_tree
-from master.run import build, resolve_spec
-from worker.evaluator import evaluate
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -65,7 +64,7 @@ def test_target_has_exactly_the_configured_depth_and_points_are_deterministic():
 def test_episode_value_is_minus_the_mean_squared_error():
     t = task(steps_per_env=4)
     tree = Tree((SIN, X), (0, 0))
-    from common.jobs import Job, Stopping
+    from evo_iupg.common.core.jobs import Job, Stopping
 
     job = Job(0, 0, tree, 0, 0, envs=(2,), training_set=(2,))
     res = evaluate(t, job, 4, Stopping.parse("none"))

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from evo_iupg.common.core.task_check import check_task
+from evo_iupg.master.run import build, resolve_spec
 from synthetic import SyntheticTask
-
-from common.task_check import check_task
-from master.run import build, resolve_spec
 
 
 @pytest.mark.parametrize("name", ["quadruped", "arm", "symreg", "synthetic:SyntheticTask"])

@@ -5,11 +5,8 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from common.jobs import Job, Result, StopRecord
-from common.wire import (
+from evo_iupg.common.core.jobs import Job, Result, StopRecord
+from evo_iupg.common.transport.wire import (
     SCHEMA_VERSION,
     WireError,
     decode,
@@ -19,6 +16,8 @@ from common.wire import (
     result_from_wire,
     result_to_wire,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 floats = st.floats(allow_nan=False, allow_infinity=False)
 

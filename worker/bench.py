@@ -15,10 +15,9 @@ from typing import Any
 
 import numpy as np
 import pybullet as p
-
-from common.jobs import Job, Stopping
-from common.rng import master_rng
-from common.task import Task
+from evo_iupg.common.core.jobs import Job, Stopping
+from evo_iupg.common.core.rng import master_rng
+from evo_iupg.common.core.task import Task
 
 
 def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:
@@ -53,7 +52,7 @@ def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> tu
     Returns (steps/s of the whole loop, steps/s of the stepSimulation calls inside it): the
     second is raw physics of the very same motion, measured by timing each physics call.
     """
-    from worker.evaluator import evaluate
+    from evo_iupg.common.core.evaluator import evaluate
 
     rng = master_rng(0)
     n_obj = len(task.objectives)

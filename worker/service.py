@@ -16,26 +16,22 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import numpy as np
-import typer
 import zenoh
-
-from common.cli import run_typer_app
-from common.errors import BadInput
-from common.jobs import Job, Stopping
-from common.task import Task, load_task_class
-from common.wire import (
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Job, Stopping
+from evo_iupg.common.core.task import Task, load_task_class
+from evo_iupg.common.transport.session import Keys, open_session
+from evo_iupg.common.transport.wire import (
     WireError,
     decode,
     encode,
     job_from_wire,
     result_to_wire,
 )
-from common.zsession import Keys, open_session, session_config
-from worker.evaluator import evaluate
 
 log = logging.getLogger("evo.worker")
 
@@ -263,49 +259,3 @@ class Worker:
             return matrix
 
         return poll
-
-
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
-
-
-@app.command()
-def worker(
-    connect: Annotated[
-        list[str], typer.Option(help="master endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    ],
-    run_id: Annotated[str, typer.Option(help="run id of the master")] = "default",
-    zenoh_config: Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")] = None,
-    worker_id: Annotated[str | None, typer.Option("--id", help="worker id")] = None,
-    max_idle_s: Annotated[
-        float, typer.Option(min=0, help="exit after this long without work (0: never)")
-    ] = 0.0,
-    lease_ms: Annotated[int | None, typer.Option(help="zenoh link lease (ms)")] = None,
-    prefetch: Annotated[
-        bool, typer.Option(help="ask for the next job while evaluating this one")
-    ] = True,
-    verbose: Annotated[bool, typer.Option(help="log each message problem")] = False,
-) -> None:
-    """Evaluate jobs of a running evo-master until it says the run is done."""
-    logging.basicConfig(
-        level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s"
-    )
-    keys = Keys(run_id)
-    config = session_config(
-        "client", listen=[], connect=connect, config_file=zenoh_config, lease_ms=lease_ms
-    )
-    with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch) as w:
-        jobs = w.run()
-        wall = time.perf_counter() - w.stats.started
-        print(
-            f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.3f} s of "
-            f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
-            f"dropped messages {w.stats.dropped_messages}"
-        )
-
-
-def main() -> int:
-    return run_typer_app(app, "evo-worker")
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

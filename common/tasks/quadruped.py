@@ -22,13 +22,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pybullet as p
-
-from common.bound import Objective
-from common.config import Field
-from common.ctrnn import CTRNN, CTRNNShape
-from common.errors import BadInput
-from common.sim import PAPER_ROBOT_PRESET, LinkTable, PhysicsSettings, SimulatedTask
-from common.task import Episode
+from evo_iupg.common.core.bound import Objective
+from evo_iupg.common.core.config import Field
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.task import Episode
+from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
+from evo_iupg.common.tasks.sim import PAPER_ROBOT_PRESET, LinkTable, PhysicsSettings, SimulatedTask
 
 N_ENVS = 12
 TARGET_DISTANCE = 10.0

@@ -26,12 +26,11 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-
-from common.bound import Objective
-from common.config import Field
-from common.errors import BadInput
-from common.rng import task_data_rng
-from common.task import Episode, Task
+from evo_iupg.common.core.bound import Objective
+from evo_iupg.common.core.config import Field
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.rng import task_data_rng
+from evo_iupg.common.core.task import Episode, Task
 
 ADD, SIN, COS, X, CONST = 0, 1, 2, 3, 4
 ARITY = {ADD: 2, SIN: 1, COS: 1, X: 0, CONST: 0}

@@ -7,7 +7,7 @@ contributions H(i, j, k), each at most the objective's ``hmax``. It may ``return
 (e.g. traces an objective needs) when it runs to completion. Like gymnasium's ``Env.step``, the
 episode must be deterministic given (genome, environment, rng).
 
-Tasks are found by name through the entry-point group ``evo.tasks`` (the built-ins register
+Tasks are found by name through the entry-point group ``evo_iupg.tasks`` (the built-ins register
 there too) or given directly as ``module:Class``.
 """
 
@@ -22,13 +22,12 @@ from importlib.metadata import entry_points
 from typing import Any, ClassVar
 
 import numpy as np
+from evo_iupg.common.core.bound import Objective
+from evo_iupg.common.core.config import COMMON_FIELDS, Field
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.genome import BoxSpace
 
-from common.bound import Objective
-from common.config import COMMON_FIELDS, Field
-from common.errors import BadInput
-from common.genome import BoxSpace
-
-ENTRY_POINT_GROUP = "evo.tasks"
+ENTRY_POINT_GROUP = "evo_iupg.tasks"
 
 Episode = Generator[Sequence[float], None, Any]
 
@@ -147,7 +146,7 @@ class Task(ABC):
 
 
 def builtin_tasks() -> dict[str, str]:
-    """Registered task names -> "module:Class" targets, from the ``evo.tasks`` entry points."""
+    """Registered task names -> "module:Class" targets, from the ``evo_iupg.tasks`` entry points."""
     return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 

@@ -17,8 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from common.genome import BoxSpace, GeneBlock
+from evo_iupg.common.core.genome import BoxSpace, GeneBlock
 
 TAU_RANGE = (1e-4, 1.0)
 WEIGHT_RANGE = (-16.0, 16.0)

@@ -11,9 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from common.rng import evaluation_rng, master_rng
-from common.task import Task
+from evo_iupg.common.core.rng import evaluation_rng, master_rng
+from evo_iupg.common.core.task import Task
 
 
 def _run(task: Task, genome, env: int, seed: int, genome_id: int) -> tuple[list, object]:

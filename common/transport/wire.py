@@ -16,8 +16,7 @@ from typing import Any
 
 import msgpack
 import numpy as np
-
-from common.jobs import Job, Result, StopRecord
+from evo_iupg.common.core.jobs import Job, Result, StopRecord
 
 SCHEMA_VERSION = 1
 KINDS = frozenset({"hello", "job", "idle", "done", "result", "heartbeat", "front", "config"})

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from common.errors import BadInput
+from evo_iupg.common.core.errors import BadInput
 
 
 @dataclass(frozen=True)

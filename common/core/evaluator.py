@@ -21,11 +21,10 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-
-from common.bound import bound_from_known, env_bound, env_value, rounding_guard
-from common.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Result, Stopping, StopRecord
-from common.rng import evaluation_rng
-from common.task import Task
+from evo_iupg.common.core.bound import bound_from_known, env_bound, env_value, rounding_guard
+from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Result, Stopping, StopRecord
+from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.core.task import Task
 
 BarSource = Callable[[], np.ndarray | None]
 

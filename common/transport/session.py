@@ -17,8 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import zenoh
-
-from common.errors import BadInput
+from evo_iupg.common.core.errors import BadInput
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 import pybullet as p
-
-from common.task import Task
+from evo_iupg.common.core.task import Task
 
 #: The paper's evolutionary settings for both robots (III-E, IV): 200 genomes, 1000 time steps
 #: per environment, per-gene mutation probability 0.05, runs of 30 CPU hours.

@@ -9,8 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
-
-from common.bound import rounding_guard
+from evo_iupg.common.core.bound import rounding_guard
 
 
 def dominates(b: np.ndarray, a: np.ndarray) -> bool:
