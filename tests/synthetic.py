@@ -57,3 +57,25 @@ class SyntheticTask(Task):
             trace.append(h)
             yield h
         return {"trace": trace}
+
+
+class TraceTask(Task):
+    """Replays given per-step contributions: ``traces[env][step][k]``, with given maxima."""
+
+    name: ClassVar[str] = "trace"
+
+    def __init__(self, traces: list[list[list[float]]], hmax: list[float]) -> None:
+        super().__init__({"steps_per_env": len(traces[0]), "mutation_rate": 0.0})
+        self.traces = traces
+        self._hmax = hmax
+
+    @property
+    def objectives(self) -> tuple[Objective, ...]:
+        return tuple(Objective(f"f{k}", h) for k, h in enumerate(self._hmax))
+
+    @property
+    def environments(self) -> tuple[int, ...]:
+        return tuple(range(len(self.traces)))
+
+    def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
+        yield from (tuple(h) for h in self.traces[env_id])

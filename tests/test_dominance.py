@@ -1,22 +1,35 @@
-"""Strict dominance and the incremental front against a brute-force filter."""
+"""The one dominance function (strict and Pareto) and the incremental front against brute force."""
 
 from __future__ import annotations
 
 import numpy as np
-from evo_iupg.common.core.dominance import Front, dominated_by_any, dominates, non_dominated_mask
+import pytest
+from evo_iupg.common.core.dominance import (
+    PARETO,
+    RULES,
+    STRICT,
+    Front,
+    any_dominates,
+    check_rule,
+    dominates,
+    non_dominated_mask,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-# few distinct levels so that ties (which must never dominate) are common
+# few distinct levels so that ties (which matter to both rules) are common
 level = st.sampled_from([0.0, 0.25, 0.5, 0.75, 1.0])
 
 
-def naive_front(points: list[tuple[float, ...]]) -> set[int]:
-    return {
-        i
-        for i, p in enumerate(points)
-        if not any(all(q[k] > p[k] for k in range(len(p))) for q in points)
-    }
+def by_definition(b, a, rule: str) -> bool:
+    pairs = list(zip(b, a, strict=True))
+    if rule == STRICT:
+        return all(x > y for x, y in pairs)
+    return all(x >= y for x, y in pairs) and any(x > y for x, y in pairs)
+
+
+def naive_front(points: list[tuple[float, ...]], rule: str) -> set[int]:
+    return {i for i, p in enumerate(points) if not any(by_definition(q, p, rule) for q in points)}
 
 
 @st.composite
@@ -25,36 +38,61 @@ def point_lists(draw):
     return draw(st.lists(st.tuples(*[level] * k), min_size=0, max_size=30))
 
 
-def test_dominance_is_strict_in_every_objective():
+def test_strict_dominance_needs_better_in_every_objective():
     assert dominates(np.array([1.0, 1.0]), np.array([0.5, 0.5]))
     assert not dominates(np.array([1.0, 0.5]), np.array([0.5, 0.5]))  # a tie is no domination
     assert not dominates(np.array([0.5, 0.5]), np.array([0.5, 0.5]))
 
 
-@given(point_lists())
-@settings(max_examples=300, deadline=None)
-def test_incremental_front_equals_brute_force(points):
-    front = Front()
+def test_pareto_dominance_accepts_ties_but_not_equality():
+    assert dominates(np.array([1.0, 0.5]), np.array([0.5, 0.5]), PARETO)
+    assert not dominates(np.array([0.5, 0.5]), np.array([0.5, 0.5]), PARETO)
+    assert not dominates(np.array([1.0, 0.4]), np.array([0.5, 0.5]), PARETO)
+
+
+def test_an_unknown_rule_is_refused_by_name():
+    with pytest.raises(ValueError, match="weak"):
+        check_rule("weak")
+
+
+@pytest.mark.parametrize("rule", RULES)
+@given(points=point_lists(), u=st.tuples(level, level, level))
+@settings(max_examples=150, deadline=None)
+def test_vectorised_dominance_agrees_with_the_definition(rule, points, u):
+    points = [p for p in points if len(p) == 3]
+    rows = np.array(points) if points else np.zeros((0, 3))
+    expected = [by_definition(q, u, rule) for q in points]
+    assert list(dominates(rows, np.array(u), rule)) == expected
+    assert any_dominates(rows, np.array(u), rule) == any(expected)
+    # and the other way round: which rows does u dominate
+    assert list(dominates(np.array(u), rows, rule)) == [by_definition(u, q, rule) for q in points]
+
+
+@pytest.mark.parametrize("rule", RULES)
+@given(points=point_lists())
+@settings(max_examples=200, deadline=None)
+def test_incremental_front_equals_brute_force(rule, points):
+    front = Front(rule)
     for i, p in enumerate(points):
         front.insert(i, np.array(p))
-    assert set(front.sorted_keys()) == naive_front(points)
+    assert set(front.sorted_keys()) == naive_front(points, rule)
     if points:
-        mask = non_dominated_mask(np.array(points))
-        assert set(np.flatnonzero(mask)) == naive_front(points)
+        mask = non_dominated_mask(np.array(points), rule)
+        assert set(np.flatnonzero(mask)) == naive_front(points, rule)
 
 
-@given(point_lists())
+@pytest.mark.parametrize("rule", RULES)
+@given(points=point_lists())
 @settings(max_examples=100, deadline=None)
-def test_rebuild_equals_brute_force(points):
-    front = Front()
+def test_rebuild_equals_brute_force(rule, points):
+    front = Front(rule)
     front.rebuild((i, np.array(p)) for i, p in enumerate(points))
-    assert set(front.sorted_keys()) == naive_front(points)
+    assert set(front.sorted_keys()) == naive_front(points, rule)
 
 
-@given(point_lists(), st.tuples(level, level, level))
-@settings(max_examples=200, deadline=None)
-def test_dominated_by_any_agrees_with_the_definition(points, u):
-    points = [p for p in points if len(p) == 3]
-    bar = np.array(points) if points else np.zeros((0, 3))
-    expected = any(all(q[k] > u[k] for k in range(3)) for q in points)
-    assert dominated_by_any(np.array(u), bar) == expected
+def test_the_pareto_front_drops_a_member_tied_in_one_objective_and_worse_in_another():
+    for rule, kept in ((STRICT, {0, 1}), (PARETO, {1})):
+        front = Front(rule)
+        front.insert(0, np.array([0.0, 0.5]))
+        front.insert(1, np.array([0.0, 0.7]))
+        assert set(front.sorted_keys()) == kept

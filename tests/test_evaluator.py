@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import variant_steps
-from evo_iupg.common.core.bound import fitness
+from evo_iupg.common.core.bound import bound_from_known, fitness
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
 from evo_iupg.common.core.rng import master_rng
@@ -120,15 +120,34 @@ def test_a_live_bar_source_is_picked_up_between_steps(task):
 
 
 def test_known_environments_enter_the_bound(task):
-    genome = np.full(8, 0.1)
-    job = job_for(genome, np.array([[0.95, 0.95]]), envs=(2,))
+    genome = np.full(8, 0.1)  # about 0.1 per step in environment 2
+    job = job_for(genome, np.array([[0.5, 0.5]]), envs=(2,))
     job.training_set = (0, 2)
-    job.known = {0: [1.0, 1.0]}  # a perfect known environment keeps the bound high
-    res = evaluate(task, job, SEED, Stopping.parse("both"))
-    assert res.stopped is None or np.all(np.array(res.stopped.bound) >= 0.5)
-    job.known = {0: [0.0, 0.0]}
-    res = evaluate(task, job, SEED, Stopping.parse("both"))
-    assert res.stopped is not None
+    job.known = {0: [1.0, 1.0]}  # a perfect known environment: the bound stays above 0.5
+    high = evaluate(task, job, SEED, Stopping.parse("both"))
+    assert high.first_dominated is None and high.stopped is None
+    job.known = {0: [0.0, 0.0]}  # a hopeless one: (0 + 0.88) / 2 < 0.5 after one step
+    low = evaluate(task, job, SEED, Stopping.parse("both"))
+    assert low.first_dominated == (0, 1)
+    assert low.stopped.bound == list(
+        bound_from_known(
+            job.known, {2: (low_sums(task, genome), 1)}, (0, 2), task.steps_per_env, task.hmax
+        )
+    )
+
+
+def low_sums(task, genome):
+    """Environment 2's objective sums after its first step."""
+    first = []
+    full = evaluate(
+        task,
+        job_for(genome, np.zeros((0, 2)), envs=(2,)),
+        SEED,
+        Stopping.parse("none"),
+        on_step=lambda env, h: first.append(list(h)),
+    )
+    assert full.stopped is None
+    return first[0]
 
 
 def test_unstoppable_jobs_ignore_the_bar(task):

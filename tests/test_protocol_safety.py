@@ -47,15 +47,23 @@ def test_heartbeats_tick_every_step_for_reevaluations_and_after_domination():
     task = SyntheticTask({"threshold": 0.4, "steps_per_env": 6, "mutation_rate": 0.2})
     genome = np.full(8, 0.1)
     ticks = []
+
+    def tick(_env, _h):
+        ticks.append(1)
+
     reeval = Job(1, 1, genome, 0, 0, (2,), (2,), bar=np.array([[0.99, 0.99]]), stoppable=False)
-    res = evaluate(
-        task, reeval, 0, Stopping.parse("both"), None, "w", on_step=lambda: ticks.append(1)
-    )
+    res = evaluate(task, reeval, 0, Stopping.parse("both"), None, "w", on_step=tick)
     assert len(ticks) == res.steps_simulated == 6
     ticks.clear()
     dominated = Job(2, 2, genome, 0, 0, (0, 1), (0, 1), bar=np.array([[0.99, 0.99]]))
     res = evaluate(
-        task, dominated, 0, Stopping.parse("none"), None, "w", on_step=lambda: ticks.append(1)
+        task,
+        dominated,
+        0,
+        Stopping.parse("none"),
+        None,
+        "w",
+        on_step=tick,
     )
     assert res.first_dominated is not None and len(ticks) == res.steps_simulated == 12
 

@@ -14,14 +14,14 @@ import logging
 import os
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import zenoh
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.evaluator import StepHook, evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.task import Task, load_task_class
 from evo_iupg.common.transport.session import Keys, open_session
@@ -215,7 +215,7 @@ class Worker:
             self.stats.first_job = t0
         self.stats.last_job = t1
 
-    def _heartbeat(self, job: Job) -> Callable[[], None]:
+    def _heartbeat(self, job: Job) -> StepHook:
         """Called after every step: at most every ``heartbeat_s`` tell the master this worker
         is alive and busy (it extends the leases of all of this worker's jobs)."""
         next_beat = time.monotonic() + self.heartbeat_s
@@ -226,7 +226,7 @@ class Worker:
         )
         session, key, every = self.session, self.keys.heartbeat, self.heartbeat_s
 
-        def tick() -> None:
+        def tick(_env: int, _h: Sequence[float]) -> None:
             nonlocal next_beat
             now = time.monotonic()
             if now >= next_beat:

@@ -12,8 +12,9 @@ Every unknown step is taken at its maximum, so ``f <= u`` at every moment, ``u``
 result does not depend on the order environments were evaluated in), and at completion the
 bound performs the very same float operations as the final fitness: ``u(end) == f`` bit for bit.
 
-These are small pure functions; the evaluator's hot loop uses an equivalent incremental form
-(see :class:`worker.evaluator.Evaluator`) and falls back on these for anything it records.
+These are small pure functions; the evaluator's hot loop (:mod:`evo_iupg.common.core.evaluator`)
+uses an equivalent incremental form, guarded by :func:`accumulation_guard`, and falls back on
+these for anything it records.
 """
 
 from __future__ import annotations
@@ -114,11 +115,22 @@ def bound_from_known(
     return fitness(rows)
 
 
-def rounding_guard(value: float) -> float:
-    """Slack added to a bound before a dominance test.
+#: unit roundoff of IEEE binary64 (round to nearest)
+UNIT_ROUNDOFF = 2.0**-53
+_TINIEST = 5e-324  # per rounding: what an underflow can lose
 
-    The hot loop accumulates the bound incrementally; its floats may differ from the canonical
-    ones in the last bits. A guard far above that rounding (~1e-16 relative per operation) but
-    far below any meaningful fitness difference keeps every stop provably safe.
+
+def accumulation_guard(magnitude: float, operations: int) -> float:
+    """Slack that covers the float error of a bound computed in ``operations`` roundings.
+
+    ``magnitude`` is the same expression evaluated on absolute values (for the hot loop:
+    ``(sum of |row| over the other environments + (|S| + r |Hmax|) / t) / e``). With
+    ``gamma_n = n u / (1 - n u)`` the computed bound is within ``gamma_n * magnitude`` of its
+    real value (docs/design.md, "The rounding guard"); two more roundings cover the final
+    fitness's own rounding, so ``bar > bound + guard`` implies ``bar > final fitness``. A bound
+    whose every term is 0 is computed exactly: its guard is 0, so exact ties stay ties.
     """
-    return 1e-9 * (1.0 + abs(value))
+    if magnitude == 0.0:
+        return 0.0
+    n = operations + 2
+    return n * UNIT_ROUNDOFF * magnitude / (1.0 - n * UNIT_ROUNDOFF) + n * _TINIEST

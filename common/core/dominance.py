@@ -1,7 +1,15 @@
-"""Strict Pareto dominance (paper III-B) and the first front.
+"""Dominance (paper III-B) and the first front: the one home of the dominance rule.
 
-``b`` dominates ``a`` iff ``b > a`` in *every* objective. Strictness matters: ties never
-dominate, so two members with equal fitness both stay on the front.
+Two rules, chosen per run (config key ``dominance``) and used alike by the front, by shaping
+(success is decided among front members) and by stopping, so that a run with stopping takes
+exactly the decisions of the run without it under either rule:
+
+- ``strict`` (the paper): ``b`` dominates ``a`` iff ``b > a`` in *every* objective. Ties never
+  dominate, so two members with equal fitness both stay on the front.
+- ``pareto`` (the usual MOEA rule): ``b >= a`` in every objective and ``b > a`` in at least one.
+
+:func:`dominates` is the only implementation; it broadcasts, so one call tests a point against
+every row of a matrix (or every row against a point).
 """
 
 from __future__ import annotations
@@ -9,35 +17,44 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
-from evo_iupg.common.core.bound import rounding_guard
+
+STRICT = "strict"
+PARETO = "pareto"
+RULES = (STRICT, PARETO)
 
 
-def dominates(b: np.ndarray, a: np.ndarray) -> bool:
-    """True iff ``b`` is strictly greater than ``a`` in every objective."""
-    return bool(np.all(np.asarray(b) > np.asarray(a)))
+def check_rule(rule: str) -> str:
+    if rule not in RULES:
+        raise ValueError(f"dominance rule {rule!r} is not one of {', '.join(RULES)}")
+    return rule
 
 
-def dominated_by_any(u: np.ndarray, bar: np.ndarray) -> bool:
-    """True iff some row of ``bar`` (F x K) strictly dominates ``u`` with the rounding guard.
+def dominates(b: np.ndarray, a: np.ndarray, rule: str = STRICT) -> np.ndarray:
+    """Elementwise over the leading axes: does ``b`` dominate ``a`` (last axis: objectives)?
 
-    Used for stopping decisions: ``u`` is an optimistic bound, so the guard only ever makes a
-    stop *less* likely, never unsafe.
+    ``b`` (F x K) against ``a`` (K) gives the mask of rows dominating ``a``; ``b`` (K) against
+    ``a`` (F x K) the mask of rows ``b`` dominates; two vectors give a 0-d boolean.
     """
-    if bar.shape[0] == 0:
-        return False
-    guarded = u + np.array([rounding_guard(float(x)) for x in u])
-    return bool(np.any(np.all(bar > guarded, axis=1)))
+    b = np.asarray(b, dtype=np.float64)
+    a = np.asarray(a, dtype=np.float64)
+    if rule == STRICT:
+        return np.all(b > a, axis=-1)
+    return np.all(b >= a, axis=-1) & np.any(b > a, axis=-1)
 
 
-def non_dominated_mask(points: np.ndarray) -> np.ndarray:
-    """Brute-force first-front filter: mask of rows no other row strictly dominates. O(n^2)."""
+def any_dominates(rows: np.ndarray, point: np.ndarray, rule: str = STRICT) -> bool:
+    """True iff some row of ``rows`` (F x K, F may be 0) dominates ``point``."""
+    return bool(rows.shape[0]) and bool(np.any(dominates(rows, point, rule)))
+
+
+def non_dominated_mask(points: np.ndarray, rule: str = STRICT) -> np.ndarray:
+    """Brute-force first-front filter: mask of rows no other row dominates. O(n^2)."""
     points = np.asarray(points, dtype=np.float64)
-    n = points.shape[0]
-    if n == 0:
+    if points.shape[0] == 0:
         return np.zeros(0, dtype=bool)
-    # greater[i, j] is True iff row j dominates row i
-    greater = np.all(points[None, :, :] > points[:, None, :], axis=2)
-    return ~greater.any(axis=1)
+    # beaten[i, j] is True iff row j dominates row i (a row never dominates itself)
+    beaten = dominates(points[None, :, :], points[:, None, :], rule)
+    return ~beaten.any(axis=1)
 
 
 class Front:
@@ -46,10 +63,12 @@ class Front:
     Insertion is O(|front|): a new point joins iff no member dominates it, and evicts the
     members it dominates. Because dominance is transitive, a point once dominated stays
     dominated by the front as long as members are only ever removed by being dominated; when a
-    member must be removed otherwise, call :meth:`rebuild` over the survivors.
+    member must be removed otherwise, call :meth:`rebuild` over the survivors. Under the
+    ``pareto`` rule two members with equal fitness both stay (neither dominates the other).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, rule: str = STRICT) -> None:
+        self.rule = check_rule(rule)
         self._members: dict[int, np.ndarray] = {}
         self._cache: tuple[list[int], np.ndarray] | None = None  # sorted keys and matrix
 
@@ -79,8 +98,7 @@ class Front:
         return self._sorted()[1].copy()
 
     def is_dominated(self, f: np.ndarray) -> bool:
-        keys, matrix = self._sorted()
-        return bool(keys) and bool(np.any(np.all(matrix > f, axis=1)))
+        return any_dominates(self._sorted()[1], f, self.rule)
 
     def insert(self, key: int, f: np.ndarray) -> tuple[bool, list[int]]:
         """Offer a fully evaluated point. Returns (joined, evicted keys)."""
@@ -89,7 +107,7 @@ class Front:
             return False, []
         keys, matrix = self._sorted()
         evicted = (
-            [k for k, gone in zip(keys, np.all(f > matrix, axis=1), strict=True) if gone]
+            [k for k, gone in zip(keys, dominates(f, matrix, self.rule), strict=True) if gone]
             if keys
             else []
         )
@@ -110,5 +128,5 @@ class Front:
         self._cache = None
         if not items:
             return
-        mask = non_dominated_mask(np.vstack([f for _, f in items]))
+        mask = non_dominated_mask(np.vstack([f for _, f in items]), self.rule)
         self._members = {k: f for (k, f), keep in zip(items, mask, strict=True) if keep}

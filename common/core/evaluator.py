@@ -1,15 +1,19 @@
 """Evaluate one genome over its environments with within and/or between stopping (Alg. 1).
 
+This is the one episode loop of the system: the serial driver, the worker, ``evo replay`` and
+the task contract check all run it (the last two with stopping off and a per-step hook).
+
 The bound is kept incrementally in the hot loop: during environment ``i`` only its own partial
 sums change, so with ``C_k`` the summed per-environment bounds of every other environment,
 
     u_k = (C_k + (S_ik + (t - s_i) * Hmax_k) / t) / e
 
-costs a few float operations per objective and step. A cheap test rejects most steps: a bar
-member can dominate ``u`` only if ``u_k`` is below the bar's column maximum in *every* k.
-Everything recorded (a stopped candidate's bound, the final values) is recomputed with the
-canonical functions of :mod:`common.bound`, and the rounding guard keeps the incremental
-arithmetic on the safe side.
+costs a few float operations per objective and step. A cheap test rejects most steps: no bar
+row can dominate ``u`` if ``u_k`` reaches the bar's column maximum in some k. Only past that
+test is the rounding guard (:func:`~evo_iupg.common.core.bound.accumulation_guard`, sized from
+the magnitudes this very bound accumulates) added and the bar tested with the one dominance
+function. Everything recorded (a stopped candidate's bound, the final values) is recomputed
+with the canonical functions of :mod:`evo_iupg.common.core.bound`.
 
 Domination is sticky (the bound never rises and, within an epoch, the bar only grows), so once
 the bound is dominated no further checks are made.
@@ -18,43 +22,62 @@ the bound is dominated no further checks are made.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
-from evo_iupg.common.core.bound import bound_from_known, env_bound, env_value, rounding_guard
-from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Result, Stopping, StopRecord
+from evo_iupg.common.core.bound import (
+    accumulation_guard,
+    bound_from_known,
+    env_bound,
+    env_value,
+)
+from evo_iupg.common.core.dominance import STRICT, any_dominates
+from evo_iupg.common.core.jobs import (
+    STOP_BETWEEN,
+    STOP_WITHIN,
+    Job,
+    Result,
+    Stopping,
+    StopRecord,
+)
 from evo_iupg.common.core.rng import evaluation_rng
 from evo_iupg.common.core.task import Task
 
 BarSource = Callable[[], np.ndarray | None]
+#: called after every step with (environment, that step's objective contributions)
+StepHook = Callable[[int, Sequence[float]], None]
+
+
+class EpisodeTooLong(RuntimeError):
+    """A task's episode yielded more than ``steps_per_env`` steps (a broken task)."""
 
 
 class _Bar:
-    """The bar set with the precomputed column maxima for the quick reject."""
+    """The bar set with its column maxima for the quick reject."""
 
-    def __init__(self, rows: np.ndarray, n_objectives: int) -> None:
+    def __init__(self, rows: np.ndarray, n_objectives: int, rule: str) -> None:
         rows = np.asarray(rows, dtype=np.float64)
         if rows.size == 0:
             rows = np.zeros((0, n_objectives))
         self.rows = rows
+        self.rule = rule
         self.count = rows.shape[0]
-        if self.count:
-            col_max = rows.max(axis=0)
-            self.guard = [rounding_guard(float(x)) for x in col_max]
-            # u_k + guard_k >= col_max_k for some k  =>  nobody dominates u
-            self.reject = [float(m) - g for m, g in zip(col_max, self.guard, strict=True)]
-        else:
-            self.guard = [0.0] * n_objectives
-            self.reject = [-np.inf] * n_objectives
+        self.col_max = [float(x) for x in rows.max(axis=0)] if self.count else []
 
-    def dominates(self, u: list[float]) -> bool:
-        if not self.rows.shape[0]:
+    def may_dominate(self, u: list[float]) -> bool:
+        """The quick reject: False proves no row dominates ``u`` plus any guard >= 0."""
+        if not self.count:
             return False
-        for uk, rk in zip(u, self.reject, strict=True):
-            if uk >= rk:
-                return False
-        guarded = np.array(u) + np.array(self.guard)
-        return bool(np.any(np.all(self.rows > guarded, axis=1)))
+        if self.rule == STRICT:  # a row must exceed u_k + guard_k >= u_k in every k
+            return all(uk < mk for uk, mk in zip(u, self.col_max, strict=True))
+        return all(uk <= mk for uk, mk in zip(u, self.col_max, strict=True))
+
+    def dominates(self, u: list[float], magnitude: list[float], ops: int) -> bool:
+        """Does a row dominate the bound ``u`` plus its rounding guard?"""
+        guarded = np.array(
+            [uk + accumulation_guard(m, ops) for uk, m in zip(u, magnitude, strict=True)]
+        )
+        return any_dominates(self.rows, guarded, self.rule)
 
 
 def evaluate(
@@ -64,20 +87,22 @@ def evaluate(
     stopping: Stopping,
     bar_source: BarSource | None = None,
     worker: str = "local",
-    on_step: Callable[[], None] | None = None,
+    on_step: StepHook | None = None,
 ) -> Result:
     """Run ``job`` and return full per-environment values or a stop record.
 
     ``bar_source`` (optional) is polled after every step for a fresher bar set (the live front
     of the job's epoch); it returns ``None`` when nothing changed. ``on_step`` (optional) is
-    called after every step whatever happens (the worker's heartbeat).
+    called after every step whatever happens (the worker's heartbeat, replay's frames).
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
     hmax = [float(h) for h in task.hmax]
+    abs_hmax = [abs(h) for h in hmax]
     n_obj = len(hmax)
     t = task.steps_per_env
     e = len(job.training_set)
-    bar = _Bar(job.bar if job.stoppable else np.zeros((0, n_obj)), n_obj)
+    ops = t + e + 6  # roundings any term of the bound passes through (docs/design.md)
+    bar = _Bar(job.bar if job.stoppable else np.zeros((0, n_obj)), n_obj, job.rule)
     if not job.stoppable:
         bar_source = None  # re-evaluations of front members must never be cut short
 
@@ -87,34 +112,40 @@ def evaluate(
     extras: dict = {}
     stopped: StopRecord | None = None
     first_dominated: tuple[int, int] | None = None
-    in_order = set(job.envs)
+    queued = set(job.envs)
 
-    def other_envs_sum(current: int) -> list[float]:
-        # C_k: bounds of every training environment but the current one
+    def other_envs(current: int) -> tuple[list[float], list[float]]:
+        # C_k and its magnitude: bounds of every training environment but the current one
         total = [0.0] * n_obj
+        magnitude = [0.0] * n_obj
         for env in job.training_set:
             if env == current:
                 continue
             if env in job.known:
                 row = job.known[env]
+                size = [abs(x) for x in row]
             elif env in values:
                 row = values[env]
+                size = [abs(x) for x in row]
             elif env in partial:
                 sums, done = partial[env]
                 row = [env_bound(s, done, t, h) for s, h in zip(sums, hmax, strict=True)]
-            elif env in in_order:
-                row = hmax
+                size = [(abs(s) + (t - done) * a) / t for s, a in zip(sums, abs_hmax, strict=True)]
+            elif env in queued:
+                row, size = hmax, abs_hmax
             else:
                 raise ValueError(f"job {job.job_id}: environment {env} neither known nor queued")
             for k in range(n_obj):
                 total[k] += row[k]
-        return total
+                magnitude[k] += size[k]
+        return total, magnitude
 
     watched = bar_source is not None  # a live front may still arrive
     for position, env in enumerate(job.envs):
-        const = other_envs_sum(env)
+        const, const_size = other_envs(env)
         sums = [0.0] * n_obj
         done = 0
+
         done_extras = {**job.known_extras, **extras}
         rng = evaluation_rng(seed, job.genome_id, env)
         episode = task.episode_in(job.genome, env, rng, job.training_set, done_extras)
@@ -128,27 +159,36 @@ def evaluate(
                     if end.value is not None:
                         extras[env] = end.value
                     break
+                done += 1
+                if done > t:
+                    raise EpisodeTooLong(
+                        f"task {task.name}: episode in environment {env} yielded step {done}, "
+                        f"steps_per_env is {t}"
+                    )
                 for k in range(n_obj):
                     sums[k] += h[k]
-                done += 1
                 if on_step is not None:
-                    on_step()
+                    on_step(env, h)
                 if first_dominated is None and (watched or bar.count):
                     if bar_source is not None:
                         fresher = bar_source()
                         if fresher is not None:
-                            bar = _Bar(fresher, n_obj)
+                            bar = _Bar(fresher, n_obj, job.rule)
                     remaining = t - done
                     u = [(const[k] + (sums[k] + remaining * hmax[k]) / t) / e for k in range(n_obj)]
-                    if bar.dominates(u):
-                        first_dominated = (position, done)
+                    if bar.may_dominate(u):
+                        # |u_k|'s terms: |C|_k, this environment's |S| and the rest at |Hmax|
+                        size = [
+                            (const_size[k] + (abs(sums[k]) + remaining * abs_hmax[k]) / t) / e
+                            for k in range(n_obj)
+                        ]
+                        if bar.dominates(u, size, ops):
+                            first_dominated = (position, done)
                 if first_dominated is not None and stopping.within and done < t:
                     break
         finally:
             episode.close()
         steps[env] = done
-        if done > t:
-            raise RuntimeError(f"task {task.name}: episode yielded more than {t} steps")
         if finished and done == t:
             values[env] = [env_value(s, t) for s in sums]
         else:
@@ -171,7 +211,7 @@ def evaluate(
         exact = task.finish_values(
             {**job.known, **values}, {**job.known_extras, **extras}, job.training_set
         )
-        values = {e: v for e, v in exact.items() if e in in_order or v != job.known.get(e)}
+        values = {i: v for i, v in exact.items() if i in queued or v != job.known.get(i)}
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,

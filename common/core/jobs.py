@@ -72,6 +72,8 @@ class Job:
     front_version: int = -1
     #: which master incarnation issued the job (a resumed master ignores its predecessor's)
     issuer: str = ""
+    #: the run's dominance rule ("strict" or "pareto", see :mod:`~.dominance`)
+    rule: str = "strict"
 
 
 @dataclass(frozen=True)

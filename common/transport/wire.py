@@ -16,9 +16,10 @@ from typing import Any
 
 import msgpack
 import numpy as np
+from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 KINDS = frozenset({"hello", "job", "idle", "done", "result", "heartbeat", "front", "config"})
 _ND = "__nd__"
 
@@ -91,6 +92,7 @@ def job_to_wire(job: Job, genome: Any) -> dict[str, Any]:
         "kind": job.kind,
         "front_version": job.front_version,
         "issuer": job.issuer,
+        "rule": job.rule,
     }
 
 
@@ -112,6 +114,7 @@ def job_from_wire(body: dict[str, Any], decode_genome: Any) -> Job:
             kind=str(body["kind"]),
             front_version=int(body["front_version"]),
             issuer=str(body["issuer"]),
+            rule=check_rule(str(body["rule"])),
         )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise WireError(f"malformed job ({type(exc).__name__}: {exc})") from None
