@@ -38,7 +38,7 @@ def one_run(args: tuple[Path, int, int, str]) -> str:
     start = time.time()
     while not search.done:
         search.tell(evaluate(task, search.ask(), spec.seed, spec.stopping))
-    gens = [e for e in search.conquered if "generation" in e]
+    gens = [e for e in search.milestones if "generation" in e]
     table = {
         "task": "symreg",
         "preset": "paper",

@@ -28,7 +28,7 @@ def one_run(args: tuple[int, str, dict[str, str]]) -> dict:
     task, search = build(spec)
     while not search.done:
         search.tell(evaluate(task, search.ask(), spec.seed, spec.stopping))
-    gens = [e for e in search.conquered if "generation" in e]
+    gens = [e for e in search.milestones if "generation" in e]
     return {
         "seed": seed,
         "mode": mode,

@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 from evo_iupg.common.core.bound import fitness
 from evo_iupg.common.core.jobs import Job, Result
-from evo_iupg.common.core.ordering import recency_order
-from evo_iupg.common.tasks.symreg import SymbolicRegressionTask
-from evo_iupg.master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
+from evo_iupg.common.core.ordering import EnvironmentOrder, recency_order
+from evo_iupg.common.core.task import CrowdingTask
+from evo_iupg.master.search import Budget, Search
 
 
 @dataclass
@@ -50,46 +50,39 @@ class Individual:
         return -math.fsum(v[0] for v in self.values.values())
 
 
-class DeterministicCrowding(SearchClock):
+class DeterministicCrowding(Search):
+    """Deterministic crowding over a :class:`~evo_iupg.common.core.task.CrowdingTask`."""
+
+    milestones_key = "generations"
+
     def __init__(
         self,
-        task: SymbolicRegressionTask,
+        task: CrowdingTask,
         rng: np.random.Generator,
         population: int,
-        budget: dict[str, float],
+        budget: Budget,
+        order: EnvironmentOrder = recency_order,
     ) -> None:
         if population % 2:
             raise ValueError("deterministic crowding needs an even population")
-        self.task = task
-        self.rng = rng
-        self.budget = budget
+        super().__init__(task, rng, budget)
+        self.order = order
         self.mutation_rate = float(task.config["mutation_rate"])
         self.crossover_rate = float(task.config["crossover_rate"])
         self.generations = task.generations
         self.training_set: list[int] = list(range(task.initial_points))
         self._next_point = task.initial_points
         self.generation = 0
-        self.counters = Counters()
         self.replacements = 0
-        self._next_genome_id = 0
-        self._next_job_id = 0
         self.population = [self._individual(task.random_genome(rng)) for _ in range(population)]
-        self.jobs: dict[int, Job] = {}
         self._target_of_job: dict[int, tuple[str, int]] = {}
         self._queue: deque[tuple[str, int, Job]] = deque()
         self._children: list[Individual] = []
         self._pairs: list[tuple[int, int]] = []
         self._outstanding = 0
-        self.done = False
-        self.success = False
-        self.stop_reason = ""
-        self.conquered: list[dict[str, Any]] = []
-        self.events: list[dict[str, Any]] = []
-        self._history = HistoryHash()
-        self._start_clocks()
         self.phase = "evaluate"
         for slot, ind in enumerate(self.population):
-            self._enqueue("member", slot, ind, tuple(recency_order(self.training_set)), None)
+            self._enqueue("member", slot, ind, tuple(self.order(self.training_set)), None)
 
     # ----------------------------------------------------------------- plumbing
     def _individual(self, genome: Any, parents: tuple[int, ...] = ()) -> Individual:
@@ -117,10 +110,6 @@ class DeterministicCrowding(SearchClock):
         self._queue.append((role, index, job))
         self._outstanding += 1
 
-    @property
-    def front_history_sha256(self) -> str:
-        return self._history.hexdigest()
-
     # ---------------------------------------------------------------------- ask
     def ask(self) -> Job | None:
         if self.done or not self._queue:
@@ -142,12 +131,8 @@ class DeterministicCrowding(SearchClock):
 
     # --------------------------------------------------------------------- tell
     def tell(self, result: Result) -> None:
-        job = self.jobs.get(result.job_id)
-        if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
-            self.counters.duplicate_results += 1
-            self.events.append(
-                {"type": "dropped_result", "job_id": result.job_id, "reason": "duplicate"}
-            )
+        job = self._matching_job(result)
+        if job is None:
             return
         del self.jobs[result.job_id]
         role, index = self._target_of_job.pop(result.job_id)
@@ -206,7 +191,7 @@ class DeterministicCrowding(SearchClock):
         order = self.rng.permutation(len(self.population))
         self._pairs = [(int(order[i]), int(order[i + 1])) for i in range(0, len(order), 2)]
         self._children = []
-        envs = tuple(recency_order(self.training_set))
+        envs = tuple(self.order(self.training_set))
         for a, b in self._pairs:
             pa, pb = self.population[a], self.population[b]
             ga, gb = pa.genome, pb.genome
@@ -257,7 +242,7 @@ class DeterministicCrowding(SearchClock):
             "mean_error": float(np.mean(errors)),
             "steps_by_variant": dict(self.counters.steps_by_variant),
         }
-        self.conquered.append(entry)
+        self.milestones.append(entry)
         self.events.append({"type": "generation", **entry})
 
     def _add_point(self) -> None:
@@ -268,13 +253,21 @@ class DeterministicCrowding(SearchClock):
         for slot, ind in enumerate(self.population):
             self._enqueue("member", slot, ind, (point,), None)
 
-    def best(self) -> Individual:
+    def best_individual(self) -> Individual:
         return max(self.population, key=lambda ind: ind.fitness)
 
-    def _check_budget(self) -> None:
-        if self.done:
-            return
-        reason = budget_exhausted(self.budget, self.counters, self.wall_s(), self.cpu_s())
-        if reason:
-            self.done, self.stop_reason = True, reason
-            self.events.append({"type": "budget", "reason": reason})
+    def best(self) -> list[dict[str, Any]]:
+        ranked = sorted(self.population, key=lambda ind: -ind.fitness)[:10]
+        return [
+            {
+                "genome_id": ind.genome_id,
+                "fitness": [ind.fitness],
+                "error": ind.error(),
+                "expression": str(ind.genome),
+                "genome": self.task.encode_genome(ind.genome),
+            }
+            for ind in ranked
+        ]
+
+    def status(self) -> str:
+        return f"gen {self.generation}/{self.generations}  points {len(self.training_set)}"

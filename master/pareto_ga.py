@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.bound import fitness
-from evo_iupg.common.core.dominance import Front
+from evo_iupg.common.core.dominance import STRICT, Front
 from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.core.ordering import EnvironmentOrder, recency_order
 from evo_iupg.common.core.task import Task
-from evo_iupg.master.bookkeeping import Counters, HistoryHash, SearchClock, budget_exhausted
+from evo_iupg.master.search import Budget, Search
 
 PENDING, FULL, STOPPED, STALE = "pending", "full", "stopped", "stale"
 
@@ -47,47 +47,38 @@ class Member:
     extras: dict[int, Any] = field(default_factory=dict)
 
 
-class ParetoShapingGA(SearchClock):
+class ParetoShapingGA(Search):
     """The master's search state. Pure apart from the clocks it reads for budgets."""
+
+    milestones_key = "conquered"
 
     def __init__(
         self,
         task: Task,
         rng: np.random.Generator,
         population: int,
-        budget: dict[str, float],
+        budget: Budget,
         order: EnvironmentOrder = recency_order,
+        rule: str = STRICT,
     ) -> None:
-        self.task = task
-        self.rng = rng
+        super().__init__(task, rng, budget)
         self.order = order
-        self.budget = budget
+        self.rule = rule
         self.thresholds = task.thresholds()
         self.all_envs = tuple(task.environments)
         self.training_set: list[int] = [int(rng.choice(self.all_envs))]
         self.epoch = 0
         self.base = 0
-        self.front = Front()
+        self.front = Front(rule)
         self.front_version = 0
-        self.counters = Counters()
         self.population: list[Member] = []
-        self._next_genome_id = 0
-        self._next_job_id = 0
         for slot in range(population):
             self.population.append(self._new_member(slot, task.random_genome(rng), None))
         self._unissued_init: deque[int] = deque(range(population))
         self._reeval_queue: deque[int] = deque()
         self._reeval_outstanding: set[int] = set()
         self._retry_queue: deque[Job] = deque()
-        self.jobs: dict[int, Job] = {}
         self._slot_of_job: dict[int, int] = {}
-        self.done = False
-        self.success = False
-        self.stop_reason = ""
-        self.conquered: list[dict[str, Any]] = []
-        self.events: list[dict[str, Any]] = []
-        self._history = HistoryHash()
-        self._start_clocks()
         self._event("start", training_set=list(self.training_set))
 
     # ------------------------------------------------------------------ helpers
@@ -95,13 +86,6 @@ class ParetoShapingGA(SearchClock):
         member = Member(slot, self._next_genome_id, genome, parent_id, epoch=self.epoch)
         self._next_genome_id += 1
         return member
-
-    def _event(self, event_type: str, /, **data: Any) -> None:
-        self.events.append({"type": event_type, **data})
-
-    @property
-    def front_history_sha256(self) -> str:
-        return self._history.hexdigest()
 
     def live_front(self) -> tuple[int, int, int, np.ndarray] | None:
         """The bar workers may stop against; none while shaping re-evaluates the front (its
@@ -147,6 +131,7 @@ class ParetoShapingGA(SearchClock):
             stoppable=stoppable,
             kind=kind,
             front_version=self.front_version,
+            rule=self.rule,
         )
         self._next_job_id += 1
         self.jobs[job.job_id] = job
@@ -222,10 +207,8 @@ class ParetoShapingGA(SearchClock):
     # --------------------------------------------------------------------- tell
     def tell(self, result: Result) -> None:
         """Take one result. Late, duplicate and stale-epoch results are dropped and counted."""
-        job = self.jobs.get(result.job_id)
-        if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
-            self.counters.duplicate_results += 1
-            self._event("dropped_result", job_id=result.job_id, reason="unknown or duplicate")
+        job = self._matching_job(result)
+        if job is None:
             return
         del self.jobs[result.job_id]
         slot = self._slot_of_job.pop(result.job_id)
@@ -325,7 +308,7 @@ class ParetoShapingGA(SearchClock):
             "evaluations": self.counters.evaluations,
             "steps_by_variant": dict(self.counters.steps_by_variant),
         }
-        self.conquered.append(entry)
+        self.milestones.append(entry)
         self._event("shaping", **entry)
         remaining = sorted(set(self.all_envs) - set(self.training_set))
         if not remaining:
@@ -376,11 +359,17 @@ class ParetoShapingGA(SearchClock):
                 self._conquer(m)
                 return
 
-    # ------------------------------------------------------------------- budget
-    def _check_budget(self) -> None:
-        if self.done:
-            return
-        reason = budget_exhausted(self.budget, self.counters, self.wall_s(), self.cpu_s())
-        if reason:
-            self.done, self.stop_reason = True, reason
-            self.events.append({"type": "budget", "reason": reason})
+    # ------------------------------------------------------------------ reporting
+    def best(self) -> list[dict[str, Any]]:
+        return [
+            {
+                "genome_id": m.genome_id,
+                "fitness": [float(x) for x in m.fitness] if m.fitness is not None else None,
+                "values": {str(env): v for env, v in m.values.items()},
+                "genome": self.task.encode_genome(m.genome),
+            }
+            for m in self.front_members()
+        ]
+
+    def status(self) -> str:
+        return f"envs {len(self.training_set)}/{len(self.all_envs)}  front {len(self.front):3d}"

@@ -16,12 +16,8 @@ def status_line(search: Any) -> str:
     wall = max(search.wall_s(), 1e-9)
     full = c.steps_by_variant["ws0bs0"]
     saved = 100.0 * (1.0 - c.steps_simulated / full) if full else 0.0
-    if hasattr(search, "front"):
-        where = f"envs {len(search.training_set)}  front {len(search.front):3d}"
-    else:
-        where = f"gen {search.generation}/{search.generations}  points {len(search.training_set)}"
     return (
-        f"{where}  evals {c.evaluations}  {c.evaluations / wall:7.1f} evals/s  "
+        f"{search.status()}  evals {c.evaluations}  {c.evaluations / wall:7.1f} evals/s  "
         f"steps {c.steps_simulated}  saved {saved:5.1f}%  stopped {c.stopped_evaluations}"
     )
 

@@ -334,7 +334,7 @@ def summary_text(run: RunData) -> str:
     lines.append(f"steps simulated: {steps}")
 
     if run.summary is not None:
-        conquered = list(s.get("conquered") or [])
+        conquered = list(s.get("conquered") or s.get("generations") or [])
     else:
         conquered = conquered_from_events(run.events)
     variants, note = s.get("steps_by_variant"), ""

@@ -11,14 +11,14 @@ from evo_iupg.common.core.config import read_config_file, resolve
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Stopping
+from evo_iupg.common.core.ordering import ORDERS
 from evo_iupg.common.core.rng import master_rng
-from evo_iupg.common.core.task import Task, load_task_class
+from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
 from evo_iupg.master.crowding import DeterministicCrowding
 from evo_iupg.master.pareto_ga import ParetoShapingGA
 from evo_iupg.master.progress import Progress
 from evo_iupg.master.rundir import RunDir
-
-Search = ParetoShapingGA | DeterministicCrowding
+from evo_iupg.master.search import Budget, Search
 
 
 @dataclass
@@ -87,20 +87,19 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
 def build(spec: RunSpec) -> tuple[Task, Search]:
     task = load_task_class(spec.task_name)(spec.config)
     rng = master_rng(spec.seed)
-    budget = {
-        "evaluations": spec.config["budget.evaluations"],
-        "steps": spec.config["budget.steps"],
-        "wall_s": spec.config["budget.wall_s"],
-        "cpu_s": spec.config["budget.cpu_s"],
-    }
+    budget = Budget.from_config(spec.config)
+    order = ORDERS[spec.config["order"]]
     population = int(spec.config["population"])
     if task.algorithm == "crowding":
         if population % 2:
             raise BadInput("config key 'population': deterministic crowding needs an even size")
-        return task, DeterministicCrowding(task, rng, population, budget)  # type: ignore[arg-type]
+        if not isinstance(task, CrowdingTask):
+            raise BadInput(f"task {spec.task_name}: crowding needs crossover and distance")
+        return task, DeterministicCrowding(task, rng, population, budget, order)
     if task.algorithm != "pareto":
         raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
-    return task, ParetoShapingGA(task, rng, population, budget)
+    rule = spec.config["dominance"]
+    return task, ParetoShapingGA(task, rng, population, budget, order, rule)
 
 
 def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[str, Any]:
@@ -117,42 +116,16 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "steps_simulated": c.steps_simulated,
         "steps_by_variant": dict(c.steps_by_variant),
         "envs_by_variant": dict(c.envs_by_variant),
-        "conquered": list(search.conquered),
+        search.milestones_key: list(search.milestones),
         "training_set": list(search.training_set),
         "front_history_sha256": search.front_history_sha256,
         "requeued_jobs": c.requeued_jobs,
         "void_stops": c.void_stops,
         "dropped_messages": dropped_messages,
-        "dropped_results": c.duplicate_results + c.discarded_results,
+        "dropped_results": c.unknown_results + c.discarded_results,
         "wall_s": search.wall_s(),
         "cpu_s": search.cpu_s(),
     }
-
-
-def best_genomes(task: Task, search: Search) -> list[dict[str, Any]]:
-    if isinstance(search, DeterministicCrowding):
-        ranked = sorted(search.population, key=lambda ind: -ind.fitness)[:10]
-        return [
-            {
-                "genome_id": ind.genome_id,
-                "fitness": [ind.fitness],
-                "error": ind.error(),
-                "expression": str(ind.genome),
-                "genome": task.encode_genome(ind.genome),
-            }
-            for ind in ranked
-        ]
-    out = []
-    for m in search.front_members():
-        out.append(
-            {
-                "genome_id": m.genome_id,
-                "fitness": [float(x) for x in m.fitness] if m.fitness is not None else None,
-                "values": {str(env): v for env, v in m.values.items()},
-                "genome": task.encode_genome(m.genome),
-            }
-        )
-    return out
 
 
 def default_out_dir(spec: RunSpec) -> Path:
@@ -182,7 +155,7 @@ def run_serial(spec: RunSpec, out: Path, show_progress: bool = True) -> dict[str
         rundir.log(search.drain_events())
         result = summary(spec, search)
         rundir.write_summary(result)
-        rundir.write_best(best_genomes(task, search))
+        rundir.write_best(search.best())
         rundir.close()
         task.close()
     return result

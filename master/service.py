@@ -33,8 +33,9 @@ from evo_iupg.common.core.task import Task
 from evo_iupg.common.transport.session import Keys, open_session
 from evo_iupg.common.transport.wire import WireError, decode, encode, job_to_wire, result_from_wire
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.run import RunSpec, Search, best_genomes, build, summary
+from evo_iupg.master.run import RunSpec, build, summary
 from evo_iupg.master.rundir import EVENTS, RunDir
+from evo_iupg.master.search import Search
 
 log = logging.getLogger("evo.master")
 
@@ -163,7 +164,7 @@ class MasterService:
                 self._say_done()
             result = self.summary()
             self.rundir.write_summary(result)
-            self.rundir.write_best(best_genomes(self.task, self.search))
+            self.rundir.write_best(self.search.best())
         if interrupted:
             raise KeyboardInterrupt
         return result
@@ -250,7 +251,7 @@ class MasterService:
             return
         if result.issuer != self.issuer:
             # a job of a dead predecessor: its id may now name another job
-            self.search.counters.duplicate_results += 1
+            self.search.counters.unknown_results += 1
             self.search.events.append(
                 {"type": "dropped_result", "job_id": result.job_id, "reason": "other master"}
             )

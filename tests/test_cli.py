@@ -23,7 +23,7 @@ def test_symreg_tiny_exactness_pair(tmp_path):
     assert sb["steps_simulated"] < sa["steps_simulated"]
     assert sa["steps_by_variant"]["ws1bs1"] == sb["steps_simulated"]
     assert sa["evaluations"] == sb["evaluations"]
-    for key in ("task", "seed", "stopping", "success", "conquered", "wall_s", "cpu_s"):
+    for key in ("task", "seed", "stopping", "success", "generations", "wall_s", "cpu_s"):
         assert key in sb
     events = (tmp_path / "B" / "events.jsonl").read_text().splitlines()
     assert len(events) > 10 and all(json.loads(line)["type"] for line in events)

@@ -29,9 +29,9 @@ def run(s, max_jobs=5000):
 
 def test_shaping_adds_environments_and_advances_epochs():
     ga = run(spec())
-    assert len(ga.conquered) >= 2
-    assert ga.epoch == len(ga.training_set) - 1 == len(ga.conquered) - (1 if ga.success else 0)
-    assert [c["k"] for c in ga.conquered] == list(range(1, len(ga.conquered) + 1))
+    assert len(ga.milestones) >= 2
+    assert ga.epoch == len(ga.training_set) - 1 == len(ga.milestones) - (1 if ga.success else 0)
+    assert [c["k"] for c in ga.milestones] == list(range(1, len(ga.milestones) + 1))
     assert len(set(ga.training_set)) == len(ga.training_set)
     # every front member is evaluated on the whole training set
     for m in ga.front_members():
@@ -52,8 +52,8 @@ def test_stopping_takes_the_decisions_of_the_full_run(mode):
     full = run(spec("none", threshold=0.6))
     stopped = run(spec(mode, threshold=0.6))
     assert stopped.front_history_sha256 == full.front_history_sha256
-    assert stopped.conquered and [c["k"] for c in stopped.conquered] == [
-        c["k"] for c in full.conquered
+    assert stopped.milestones and [c["k"] for c in stopped.milestones] == [
+        c["k"] for c in full.milestones
     ]
     variant = stopped.counters.steps_by_variant
     assert full.counters.steps_by_variant == variant
@@ -99,9 +99,9 @@ def test_duplicates_and_requeues_are_handled_once():
     retry = ga.ask()
     assert retry.genome_id == job.genome_id and retry.attempt == job.attempt + 1
     ga.tell(res)  # the first attempt comes back late: dropped
-    assert ga.counters.duplicate_results == 1 and ga.counters.evaluations == 0
+    assert ga.counters.unknown_results == 1 and ga.counters.evaluations == 0
     res2 = evaluate(task, retry, s.seed, s.stopping)
     ga.tell(res2)
     ga.tell(res2)  # and twice: dropped
-    assert ga.counters.evaluations == 1 and ga.counters.duplicate_results == 2
+    assert ga.counters.evaluations == 1 and ga.counters.unknown_results == 2
     assert ga.counters.requeued_jobs == 1

@@ -91,7 +91,16 @@ class Field:
                 raise BadInput(f"config key '{key}': {reason}")
 
 
-# Keys every task understands (SPEC section 7). Budgets of 0 mean "no limit".
+def one_of(*choices: str) -> Callable[[Any], str | None]:
+    """A ``Field.check`` admitting exactly ``choices``."""
+
+    def check(value: Any) -> str | None:
+        return None if value in choices else f"{value!r} is not one of {', '.join(choices)}"
+
+    return check
+
+
+# Keys every task understands. Budgets of 0 mean "no limit".
 COMMON_FIELDS: dict[str, Field] = {
     "seed": Field(int, 0, 0, 2**63 - 1, "run seed"),
     "population": Field(int, 200, 2, 1_000_000, "population size"),
@@ -103,6 +112,18 @@ COMMON_FIELDS: dict[str, Field] = {
     "budget.cpu_s": Field(float, 108_000.0, 0.0, None, "master CPU seconds (paper: 30 h)"),
     "checkpoint_s": Field(float, 60.0, 0.1, None, "checkpoint interval in seconds"),
     "lease_s": Field(float, 10.0, 0.1, None, "requeue a job after this long without heartbeat"),
+    "order": Field(
+        str,
+        "recency",
+        help="order a candidate visits its environments: recency (newest first) or insertion",
+        check=one_of("recency", "insertion"),
+    ),
+    "dominance": Field(
+        str,
+        "strict",
+        help="dominance rule of front, shaping and stopping: strict (the paper's) or pareto",
+        check=one_of("strict", "pareto"),
+    ),
 }
 
 

@@ -19,7 +19,7 @@ import sys
 from abc import ABC, abstractmethod
 from collections.abc import Generator, Mapping, Sequence
 from importlib.metadata import entry_points
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from evo_iupg.common.core.bound import Objective
@@ -35,9 +35,8 @@ Episode = Generator[Sequence[float], None, Any]
 class Task(ABC):
     """Base class of every task. Subclasses set the class attributes and implement ``episode``.
 
-    ``algorithm`` picks the search: ``"pareto"`` (steady-state Pareto GA with shaping, SPEC 3)
-    or ``"crowding"`` (deterministic crowding, SPEC 4.3; the task must then also implement the
-    variation operators documented in :mod:`master.crowding`).
+    ``algorithm`` picks the search: ``"pareto"`` (steady-state Pareto GA with shaping) or
+    ``"crowding"`` (deterministic crowding; the task must then also be a :class:`CrowdingTask`).
     """
 
     name: ClassVar[str]
@@ -143,6 +142,27 @@ class Task(ABC):
 
     def decode_genome(self, data: Any) -> Any:
         return np.asarray(data, dtype=np.float64)
+
+
+@runtime_checkable
+class CrowdingTask(Protocol):
+    """What deterministic crowding (:mod:`evo_iupg.master.crowding`) needs of a task beyond
+    :class:`Task`: a growing training set of points, crossover, and a phenotype distance over
+    the per-environment outputs each episode returns as its extra."""
+
+    config: dict[str, Any]
+    initial_points: int
+    generations: int
+
+    def random_genome(self, rng: np.random.Generator) -> Any: ...
+
+    def mutate(self, genome: Any, rng: np.random.Generator) -> Any: ...
+
+    def crossover(self, a: Any, b: Any, rng: np.random.Generator) -> tuple[Any, Any]: ...
+
+    def distance(self, a: Mapping[int, Any], b: Mapping[int, Any]) -> float: ...
+
+    def encode_genome(self, genome: Any) -> Any: ...
 
 
 def builtin_tasks() -> dict[str, str]:

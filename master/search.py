@@ -1,0 +1,219 @@
+"""What every search algorithm shares: the ask/tell interface, counters, the budget, the
+history hash, events and checkpoints.
+
+A search is an ask/tell state machine (like pymoo's ``Algorithm``): :meth:`Search.ask` hands out
+the next job or ``None`` when it must first hear back, :meth:`Search.tell` takes a result and
+:meth:`Search.requeue` hands an in-flight job out again. Drivers (the serial loop, the Zenoh
+master) know nothing else about it. The two searches: the Pareto GA with shaping
+(:mod:`.pareto_ga`) and deterministic crowding (:mod:`.crowding`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant, variant_steps
+from evo_iupg.common.core.jobs import Job, Result
+
+
+@dataclass
+class Counters:
+    evaluations: int = 0
+    stopped_evaluations: int = 0
+    steps_simulated: int = 0
+    discarded_results: int = 0  # results of an earlier epoch
+    unknown_results: int = 0  # no such job or attempt: late, duplicate, or another master's
+    requeued_jobs: int = 0  # in-flight jobs handed out again (worker lost, lease expired)
+    void_stops: int = 0  # stops decided against a front that has since shrunk: re-evaluated
+    remote_cpu_s: float = 0.0  # CPU time reported by workers in other processes
+    steps_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
+    envs_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
+
+    def account(self, n_envs: int, result: Result) -> None:
+        """Add a result's simulated steps and the exact cost of every stopping variant."""
+        self.steps_simulated += result.steps_simulated
+        if result.worker != "local":
+            self.remote_cpu_s += result.cpu_s
+        fd = result.first_dominated
+        for name, steps in variant_steps(n_envs, result.steps_per_env, fd).items():
+            self.steps_by_variant[name] += steps
+        for name, n in envs_by_variant(n_envs, fd).items():
+            self.envs_by_variant[name] += n
+
+
+@dataclass(frozen=True)
+class Budget:
+    """The termination criterion: the first exhausted limit ends the run (0: no limit)."""
+
+    evaluations: int = 0
+    steps: int = 0
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> Budget:
+        return cls(
+            int(config["budget.evaluations"]),
+            int(config["budget.steps"]),
+            float(config["budget.wall_s"]),
+            float(config["budget.cpu_s"]),
+        )
+
+    def exhausted(self, counters: Counters, wall_s: float, cpu_s: float) -> str:
+        """The config key of the first exhausted limit, or ""."""
+        if self.evaluations and counters.evaluations >= self.evaluations:
+            return "budget.evaluations"
+        if self.steps and counters.steps_simulated >= self.steps:
+            return "budget.steps"
+        if self.wall_s and wall_s >= self.wall_s:
+            return "budget.wall_s"
+        if self.cpu_s and cpu_s >= self.cpu_s:
+            return "budget.cpu_s"
+        return ""
+
+    def fraction_used(self, counters: Counters, wall_s: float, cpu_s: float) -> float:
+        """How much of the binding (most used) limit is spent, in [0, 1]; 0 without limits."""
+        used = [
+            counters.evaluations / self.evaluations if self.evaluations else 0.0,
+            counters.steps_simulated / self.steps if self.steps else 0.0,
+            wall_s / self.wall_s if self.wall_s else 0.0,
+            cpu_s / self.cpu_s if self.cpu_s else 0.0,
+        ]
+        return min(1.0, max(used))
+
+
+class HistoryHash:
+    """A running SHA-256 over the search history, chained per record so it can be pickled
+    into a checkpoint (hashlib objects cannot): digest_n = sha256(digest_{n-1} + record_n)."""
+
+    def __init__(self) -> None:
+        self._digest = hashlib.sha256().digest()
+
+    def update(self, record: bytes) -> None:
+        self._digest = hashlib.sha256(self._digest + record).digest()
+
+    def hexdigest(self) -> str:
+        return self._digest.hex()
+
+
+class Search(ABC):
+    """The base of every search: ask, tell, requeue, done, best, status.
+
+    A checkpoint pickles the whole search state (population, front, epoch, RNG, counters, job
+    table) without the task, which holds simulator handles and is rebuilt from the config;
+    the clocks are stored as elapsed time so budgets carry on across a resume.
+    """
+
+    #: the summary.json key under which :attr:`milestones` are written
+    milestones_key: ClassVar[str] = "milestones"
+
+    def __init__(self, task: Any, rng: np.random.Generator, budget: Budget) -> None:
+        self.task = task
+        self.rng = rng
+        self.budget = budget
+        self.counters = Counters()
+        self.events: list[dict[str, Any]] = []
+        #: one record per environment conquered (GA) or per generation completed (crowding)
+        self.milestones: list[dict[str, Any]] = []
+        self.training_set: list[int] = []
+        self.jobs: dict[int, Job] = {}
+        self.done = False
+        self.success = False
+        self.stop_reason = ""
+        self._history = HistoryHash()
+        self._next_genome_id = 0
+        self._next_job_id = 0
+        self._start_clocks()
+
+    # ------------------------------------------------------------------ the interface
+    @abstractmethod
+    def ask(self) -> Job | None:
+        """The next job to evaluate, or ``None`` if the search must first hear back."""
+
+    @abstractmethod
+    def tell(self, result: Result) -> None:
+        """Take one result; late, duplicate and stale results are dropped and counted."""
+
+    @abstractmethod
+    def requeue(self, job_id: int) -> bool:
+        """Hand an in-flight job out again (its worker vanished or its lease ran out)."""
+
+    @abstractmethod
+    def best(self) -> list[dict[str, Any]]:
+        """The best genomes for best.json (encoded, with their fitness)."""
+
+    @abstractmethod
+    def status(self) -> str:
+        """Where the search stands, in a few words (progress display)."""
+
+    def live_front(self) -> tuple[int, int, int, np.ndarray] | None:
+        """(epoch, base, version, F x K matrix) of the bar workers may stop against, if any."""
+        return None
+
+    # ------------------------------------------------------------------ shared parts
+    @property
+    def front_history_sha256(self) -> str:
+        return self._history.hexdigest()
+
+    def _event(self, event_type: str, /, **data: Any) -> None:
+        self.events.append({"type": event_type, **data})
+
+    def drain_events(self) -> list[dict[str, Any]]:
+        out, self.events = self.events, []
+        return out
+
+    def _matching_job(self, result: Result) -> Job | None:
+        """The in-flight job a result answers, or None (counted and logged as a drop)."""
+        job = self.jobs.get(result.job_id)
+        if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
+            self.counters.unknown_results += 1
+            self._event("dropped_result", job_id=result.job_id, reason="unknown or duplicate")
+            return None
+        return job
+
+    def _check_budget(self) -> None:
+        if self.done:
+            return
+        reason = self.budget.exhausted(self.counters, self.wall_s(), self.cpu_s())
+        if reason:
+            self.done, self.stop_reason = True, reason
+            self._event("budget", reason=reason)
+
+    def budget_used(self) -> float:
+        return self.budget.fraction_used(self.counters, self.wall_s(), self.cpu_s())
+
+    # ------------------------------------------------------------------ clocks, pickling
+    def _start_clocks(self) -> None:
+        self._wall0 = time.perf_counter()
+        self._cpu0 = time.process_time()
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self._wall0
+
+    def cpu_s(self) -> float:
+        """CPU seconds of this process plus those reported by remote workers."""
+        return time.process_time() - self._cpu0 + self.counters.remote_cpu_s
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("task", None)
+        # this process's CPU only: the workers' share lives on in counters.remote_cpu_s
+        state["_elapsed"] = (self.wall_s(), time.process_time() - self._cpu0)
+        del state["_wall0"], state["_cpu0"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        wall, cpu = state.pop("_elapsed")
+        self.__dict__.update(state)
+        self._wall0 = time.perf_counter() - wall
+        self._cpu0 = time.process_time() - cpu
+        self.task = None
+
+    def attach(self, task: Any) -> None:
+        """Give a restored search its task back."""
+        self.task = task
