@@ -1,8 +1,9 @@
 """``evo replay``: re-simulate a stored genome and check it reproduces its logged values.
 
-The per-evaluation generator is keyed by (run seed, genome id, environment), so a replay sees
-exactly the noise of the logged evaluation, and a full episode gives bit-identical values on
-the same machine. Frames come from the task's headless renderer (pybullet TinyRenderer).
+Replay runs the evaluator itself (stopping off, a per-step hook for frames). The per-evaluation
+generator is keyed by (run seed, genome id, environment), so a replay sees exactly the noise of
+the logged evaluation, and a full episode gives bit-identical values on the same
+machine. Frames come from the task's headless renderer (pybullet TinyRenderer).
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from evo_iupg.common.core.bound import env_value
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.task import load_task_class
 from evo_iupg.common.tasks.sim import SimulatedTask
 from evo_iupg.master.run import spec_from_run_dir
@@ -72,7 +73,6 @@ def replay(
     envs = sorted(logged) or [env if env is not None else task.environments[0]]
     if env is not None and env not in envs:
         envs.append(env)
-    seed = spec.seed
     if gui is None:
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         gui = gif is None and display and isinstance(task, SimulatedTask)
@@ -84,36 +84,25 @@ def replay(
     pace = task.physics.control_dt if gui and isinstance(task, SimulatedTask) else 0.0
     every = frame_every or max(1, task.steps_per_env // 100)
     frames: list[np.ndarray] = []
-    values: dict[int, list[float]] = {}
-    extras: dict[int, Any] = {}
+    steps_seen: dict[int, int] = {}
+
+    def on_step(e: int, _h: object) -> None:
+        step = steps_seen.get(e, 0)
+        steps_seen[e] = step + 1
+        if gif is not None and (env is None or e == env) and step % every == 0:
+            frames.append(task.render_frame(*size))
+        if pace:
+            time.sleep(pace)
+
+    # the very evaluator of the run, stopping off: what it computes is what was logged
+    job = Job(0, int(entry["genome_id"]), genome, 0, 0, tuple(envs), tuple(envs), stoppable=False)
     try:
-        for e in envs:
-            sums = [0.0] * len(task.objectives)
-            rng = evaluation_rng(seed, entry["genome_id"], e)
-            episode = task.episode_in(genome, e, rng, tuple(envs), dict(extras))
-            render = gif is not None and (env is None or e == env)
-            step = 0
-            while True:
-                try:
-                    h = next(episode)
-                except StopIteration as end_of_episode:
-                    if end_of_episode.value is not None:
-                        extras[e] = end_of_episode.value
-                    break
-                for k, x in enumerate(h):
-                    sums[k] += x
-                if render and step % every == 0:
-                    frames.append(task.render_frame(*size))
-                if pace:
-                    time.sleep(pace)
-                step += 1
-            values[e] = [env_value(s, task.steps_per_env) for s in sums]
-        values = task.finish_values(values, extras, tuple(envs))
+        result = evaluate(task, job, spec.seed, Stopping(False, False), on_step=on_step)
     finally:
         task.close()
     if gif is not None:
         write_video(frames, gif)
-    return ReplayResult(entry["genome_id"], values, logged, len(frames))
+    return ReplayResult(entry["genome_id"], result.values, logged, len(frames))
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:

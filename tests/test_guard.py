@@ -107,13 +107,13 @@ def test_a_bar_equal_to_the_final_fitness_never_stops_the_candidate(rule, data):
 @given(data=traces)
 @settings(max_examples=80, deadline=None)
 def test_the_hot_loop_stops_where_the_canonical_bound_is_clearly_dominated(data):
-    """Step by step the evaluator's bound agrees with the canonical one: a bar a relative 1e-9
-    above the canonical bound at step j stops the candidate at j or before, one at the canonical
-    bound of step j stops it after j."""
+    """Step by step the evaluator's bound agrees with the canonical one: a bar 1e-9 of the
+    objective's scale (every |h| <= Hmax here) above the canonical bound at step j stops the
+    candidate at j or before, one at the canonical bound of step j stops it after j."""
     task = TraceTask(data, HMAX)
     bounds = canonical_bounds(task)
     for j, u in enumerate(bounds, start=1):
-        above = u + 1e-9 * np.abs(u) + 1e-300
+        above = u + 1e-9 * np.array(HMAX)
         res = evaluate(task, job(task, above[None, :]), 0, Stopping.parse("none"))
         assert res.first_dominated is not None
         position, step = res.first_dominated

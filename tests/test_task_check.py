@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 from evo_iupg.common.core.task_check import check_task
 from evo_iupg.master.run import build, resolve_spec
@@ -35,12 +34,22 @@ class TooShort(SyntheticTask):
         yield (0.5, 0.5)
 
 
+class TooLong(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        while True:  # a broken task that never ends: the evaluator must refuse step t + 1
+            yield (0.5, 0.5)
+
+
 @pytest.mark.parametrize(
     ("cls", "needle"),
-    [(TooHigh, "exceeds hmax"), (Nondeterministic, "other values"), (TooShort, "yielded 1 steps")],
+    [
+        (TooHigh, "exceeds hmax"),
+        (Nondeterministic, "other values"),
+        (TooShort, "yielded 1 steps"),
+        (TooLong, "more than steps_per_env = 4 steps"),
+    ],
 )
-def test_the_checker_finds_broken_tasks(cls, needle):
+def test_the_checker_finds_broken_tasks_and_only_their_breach(cls, needle):
     task = cls({"threshold": 0.4, "steps_per_env": 4, "mutation_rate": 0.2})
     problems = check_task(task)
-    assert any(needle in p for p in problems), problems
-    assert np.isfinite(task.hmax).all()
+    assert problems and all(needle in p for p in problems), problems

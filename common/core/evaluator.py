@@ -48,8 +48,8 @@ BarSource = Callable[[], np.ndarray | None]
 StepHook = Callable[[int, Sequence[float]], None]
 
 
-class EpisodeTooLong(RuntimeError):
-    """A task's episode yielded more than ``steps_per_env`` steps (a broken task)."""
+class BrokenEpisode(RuntimeError):
+    """A task's episode yielded more or fewer than ``steps_per_env`` steps (a broken task)."""
 
 
 class _Bar:
@@ -161,9 +161,9 @@ def evaluate(
                     break
                 done += 1
                 if done > t:
-                    raise EpisodeTooLong(
-                        f"task {task.name}: episode in environment {env} yielded step {done}, "
-                        f"steps_per_env is {t}"
+                    raise BrokenEpisode(
+                        f"task {task.name}: episode in environment {env} yielded more than "
+                        f"steps_per_env = {t} steps"
                     )
                 for k in range(n_obj):
                     sums[k] += h[k]
@@ -193,7 +193,10 @@ def evaluate(
             values[env] = [env_value(s, t) for s in sums]
         else:
             if finished:
-                raise RuntimeError(f"task {task.name}: episode ended after {done} of {t} steps")
+                raise BrokenEpisode(
+                    f"task {task.name}: episode in environment {env} yielded {done} steps, "
+                    f"steps_per_env is {t}"
+                )
             partial[env] = (sums, done)
             if stopped is None:
                 stopped = StopRecord(env=env, step=done, reason=STOP_WITHIN, bound=[])
