@@ -1,6 +1,6 @@
 """Dispatch benchmark: master job throughput and worker utilisation over Zenoh on loopback.
 
-1. Trivial jobs (the synthetic test task, 1 step per evaluation, no shaping): end-to-end jobs/s
+1. Trivial jobs (bench/trivial.py, 1 step per evaluation, no shaping): end-to-end jobs/s
    through a real master (this process) and real ``evo-worker`` processes.
 2. Quadruped jobs with 1 and 2 workers: genomes/s, and each worker's utilisation = time spent
    evaluating / time between its first job and its last result.
@@ -26,15 +26,15 @@ from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.rundir import read_events
 from evo_iupg.master.service import MasterService
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))  # the synthetic task used for trivial jobs
+BENCH = Path(__file__).resolve().parent
+sys.path.insert(0, str(BENCH))  # the trivial task
 WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
 
 
 def run(task: str, preset: str, sets: dict[str, str], workers: int, run_id: str) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     spec = resolve_spec(task, preset, "none", None, sets, seed=1)
-    env = {**os.environ, "PYTHONPATH": f"{ROOT / 'tests'}{os.pathsep}{ROOT}"}
+    env = {**os.environ, "PYTHONPATH": str(BENCH)}
     with TemporaryDirectory() as tmp:
         master = MasterService(
             spec,
@@ -83,7 +83,6 @@ def main() -> None:
     trivial_sets = {
         "budget.evaluations": str(a.trivial_jobs),
         "steps_per_env": "1",
-        "threshold": "1.0",
         "population": "200",
     }
     quad_sets = {
@@ -95,7 +94,7 @@ def main() -> None:
     results = {"trivial": {}, "quadruped": {}}
     for n in (1, 2):
         t0 = time.perf_counter()
-        results["trivial"][n] = run("synthetic:SyntheticTask", "tiny", trivial_sets, n, f"bt{n}")
+        results["trivial"][n] = run("trivial:TrivialTask", "tiny", trivial_sets, n, f"bt{n}")
         results["trivial"][n]["wall_s"] = time.perf_counter() - t0
     for n in (1, 2):
         results["quadruped"][n] = run("quadruped", "tiny", quad_sets, n, f"bq{n}")

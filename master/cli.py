@@ -82,30 +82,57 @@ def _root() -> None:
 
 @app.command()
 def run(
-    task: TaskArg,
-    workers: Annotated[int, typer.Option(min=0, help="local worker processes; 0: serial")] = 3,
+    task: Annotated[
+        str | None, typer.Argument(help="quadruped, arm, symreg, or module:Class")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(min=0, help="local worker processes (default 3); 0: serial")
+    ] = None,
     seed: SeedOpt = None,
     stopping: StoppingOpt = "both",
     preset: PresetOpt = "paper",
     config: ConfigOpt = None,
     set_: SetOpt = None,
     out: OutOpt = None,
+    resume: Annotated[
+        Path | None, typer.Option(help="continue the run in this directory from its checkpoint")
+    ] = None,
     deterministic: Annotated[
-        bool, typer.Option(help="serial synchronous mode of the exactness invariant")
+        bool,
+        typer.Option(help="serial synchronous mode of the exactness invariant (= --workers 0)"),
     ] = False,
     quiet: QuietOpt = False,
 ) -> None:
-    """Run one experiment on this machine."""
-    from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial
+    """Run one experiment on this machine (or continue one with --resume)."""
+    from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial, spec_from_run_dir
 
-    spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)
-    out_dir = out or default_out_dir(spec)
-    if workers > 0 and not deterministic:
+    if deterministic and workers:
+        raise BadInput(
+            f"--deterministic runs serially: it cannot be combined with --workers {workers}"
+        )
+    n_workers = 0 if deterministic else (3 if workers is None else workers)
+    if resume is not None:
+        if set_ or config is not None or seed is not None or out is not None:
+            raise BadInput(
+                "--resume continues a run as configured: drop --set, --config, --seed, --out"
+            )
+        spec = spec_from_run_dir(resume)
+        if task is not None and task != spec.task_name:
+            raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
+        out_dir = resume
+    else:
+        if task is None:
+            raise BadInput("give a TASK to run (or --resume RUN_DIR)")
+        spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)
+        out_dir = out or default_out_dir(spec)
+    if n_workers > 0:
         from evo_iupg.master.embedded import run_embedded
 
-        result = run_embedded(spec, out_dir, workers, show_progress=not quiet)
+        result = run_embedded(
+            spec, out_dir, n_workers, show_progress=not quiet, resume=resume is not None
+        )
     else:
-        result = run_serial(spec, out_dir, show_progress=not quiet)
+        result = run_serial(spec, out_dir, show_progress=not quiet, resume=resume is not None)
     _print_result(out_dir, result)
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 from evo_iupg.common.transport.session import Keys, session_config
 from evo_iupg.master.run import RunSpec
+from evo_iupg.master.rundir import read_checkpoint
 from evo_iupg.master.service import MasterService
 
 
@@ -59,12 +60,15 @@ def stop_workers(procs: list[subprocess.Popen], grace_s: float = 5.0) -> None:
 
 
 def run_embedded(
-    spec: RunSpec, out: Path, workers: int, show_progress: bool = True
+    spec: RunSpec, out: Path, workers: int, show_progress: bool = True, resume: bool = False
 ) -> dict[str, Any]:
-    run_id = f"local-{uuid.uuid4().hex[:8]}"
+    # a resumed run keeps its key space: its checkpoint names the run id
+    run_id = (read_checkpoint(out)["run_id"] if resume else "") or f"local-{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     config = session_config("peer", listen=[endpoint], connect=[])
-    master = MasterService(spec, out, Keys(run_id), config, show_progress=show_progress)
+    master = MasterService(
+        spec, out, Keys(run_id), config, resume=resume, show_progress=show_progress
+    )
     procs: list[subprocess.Popen] = []
     try:
         for i in range(workers):

@@ -17,7 +17,7 @@ from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
 from evo_iupg.master.crowding import DeterministicCrowding
 from evo_iupg.master.pareto_ga import ParetoShapingGA
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.rundir import RunDir
+from evo_iupg.master.rundir import RunDir, read_checkpoint
 from evo_iupg.master.search import Budget, Search
 
 
@@ -133,11 +133,51 @@ def default_out_dir(spec: RunSpec) -> Path:
     return Path("runs") / f"{spec.task_name}-s{spec.seed}-{spec.stopping.name}-{stamp}"
 
 
-def run_serial(spec: RunSpec, out: Path, show_progress: bool = True) -> dict[str, Any]:
-    """Master and evaluator in one process, synchronous: the deterministic mode."""
-    task, search = build(spec)
-    rundir = RunDir(out)
-    rundir.write_config(spec.to_json())
+def restore_search(spec: RunSpec, state: dict[str, Any], rundir: RunDir) -> tuple[Task, Search]:
+    """The search of a checkpoint, with its task rebuilt and the log cut back to match it."""
+    if state["spec"]["task"] != spec.task_name:
+        raise BadInput(
+            f"--resume {rundir.path}: the checkpoint is of task {state['spec']['task']}, "
+            f"not {spec.task_name}"
+        )
+    task, _ = build(spec)
+    search: Search = state["search"]
+    search.attach(task)
+    rundir.truncate_events(state["events_offset"])
+    for job_id in list(search.jobs):  # in flight when the checkpoint was taken: issue again
+        search.requeue(job_id)
+    if not search.done:
+        search.stop_reason = ""  # an interrupted run is running again
+    return task, search
+
+
+def run_serial(
+    spec: RunSpec, out: Path, show_progress: bool = True, resume: bool = False
+) -> dict[str, Any]:
+    """Master and evaluator in one process, synchronous: the deterministic mode. Checkpoints
+    every ``checkpoint_s``; with ``resume`` it continues the run in ``out`` from its last one."""
+    rundir = RunDir(out, resume=resume)
+    if resume:
+        task, search = restore_search(spec, read_checkpoint(out), rundir)
+        search.events.append({"type": "resume", "evaluations": search.counters.evaluations})
+    else:
+        task, search = build(spec)
+        rundir.write_config(spec.to_json())
+    every = float(spec.config["checkpoint_s"])
+    next_checkpoint = time.monotonic() + every
+
+    def checkpoint() -> None:
+        rundir.log(search.drain_events())
+        rundir.write_checkpoint(
+            {
+                "spec": spec.to_json(),
+                "run_id": "",
+                "search": search,
+                "events_offset": rundir.events_size(),
+                "counters": None,
+            }
+        )
+
     progress = Progress(spec, enabled=show_progress)
     try:
         with progress:
@@ -148,9 +188,15 @@ def run_serial(spec: RunSpec, out: Path, show_progress: bool = True) -> dict[str
                 search.tell(evaluate(task, job, spec.seed, spec.stopping))
                 rundir.log(search.drain_events())
                 progress.update(search)
+                if time.monotonic() >= next_checkpoint:
+                    checkpoint()
+                    next_checkpoint = time.monotonic() + every
     except KeyboardInterrupt:
         search.stop_reason = "interrupted"
+        checkpoint()
         raise
+    else:
+        checkpoint()  # a finished run resumes to its summary at once
     finally:
         rundir.log(search.drain_events())
         result = summary(spec, search)

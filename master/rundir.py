@@ -1,9 +1,19 @@
-"""What a run leaves behind: resolved config, append-only event log, summary, best genomes."""
+"""What a run leaves behind: resolved config, append-only event log, summary, best genomes
+and checkpoints. A run directory holds exactly one run: a fresh run refuses a directory that
+already holds something, and only a resume may continue one.
+
+Checkpoints are written atomically (temporary file, fsync, rename) with a SHA-256 of their
+content; the previous one is kept, so a torn or corrupted newest checkpoint falls back to the
+one before it (its event-log offset comes with it).
+"""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import pickle
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +23,10 @@ SUMMARY = "summary.json"
 CONFIG = "config.json"
 EVENTS = "events.jsonl"
 BEST = "best.json"
+CHECKPOINT = "checkpoint.pkl"
+PREVIOUS_CHECKPOINT = "checkpoint.prev.pkl"
+CHECKPOINT_SCHEMA = 2
+_MAGIC = b"evo-iupg checkpoint\n"
 
 
 def atomic_write_json(path: Path, data: Any) -> None:
@@ -33,11 +47,33 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+def _usable_directory(path: Path, resume: bool) -> Path:
+    """``path`` as a run directory, or BadInput naming what is wrong with it."""
+    if resume:
+        if not (path / CONFIG).is_file():
+            raise BadInput(f"--resume {path}: not a run directory (no {CONFIG})")
+        return path
+    if path.exists() and not path.is_dir():
+        raise BadInput(f"--out {path}: exists and is not a directory")
+    if path.is_dir() and any(path.iterdir()):
+        raise BadInput(
+            f"--out {path}: already holds a run; continue it with --resume {path} "
+            "or give a new --out"
+        )
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BadInput(f"--out {path}: cannot create it ({exc.strerror or exc})") from None
+    return path
+
+
 class RunDir:
-    def __init__(self, path: Path) -> None:
-        self.path = Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
-        self._events = open(self.path / EVENTS, "a", encoding="utf-8")  # noqa: SIM115
+    def __init__(self, path: Path, resume: bool = False) -> None:
+        self.path = _usable_directory(Path(path), resume)
+        try:
+            self._events = open(self.path / EVENTS, "a", encoding="utf-8")  # noqa: SIM115
+        except OSError as exc:
+            raise BadInput(f"{self.path / EVENTS}: cannot write ({exc.strerror or exc})") from None
 
     def write_config(self, config: dict[str, Any]) -> None:
         atomic_write_json(self.path / CONFIG, config)
@@ -58,6 +94,30 @@ class RunDir:
 
     def close(self) -> None:
         self._events.close()
+
+    def events_size(self) -> int:
+        self.flush()
+        return (self.path / EVENTS).stat().st_size
+
+    def truncate_events(self, offset: int) -> None:
+        """Cut the log back to ``offset``: what follows describes work a restored state never
+        saw."""
+        self.flush()
+        with open(self.path / EVENTS, "r+b") as fh:
+            fh.truncate(offset)
+
+    def write_checkpoint(self, state: dict[str, Any]) -> None:
+        """Atomically write ``state`` (with its checksum); the previous checkpoint is kept."""
+        body = pickle.dumps({"schema": CHECKPOINT_SCHEMA, **state}, pickle.HIGHEST_PROTOCOL)
+        tmp = self.path / f".{CHECKPOINT}.tmp"
+        with open(tmp, "wb") as fh:
+            fh.write(_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+            fh.flush()
+            os.fsync(fh.fileno())
+        current = self.path / CHECKPOINT
+        if current.exists():
+            os.replace(current, self.path / PREVIOUS_CHECKPOINT)
+        os.replace(tmp, current)
 
 
 def read_json(path: Path) -> Any:
@@ -80,3 +140,51 @@ def read_events(path: Path) -> list[dict[str, Any]]:
             except json.JSONDecodeError:
                 continue
     return rows
+
+
+def _load_checkpoint(path: Path) -> dict[str, Any]:
+    """One checkpoint file, verified; ValueError with the reason when it is unusable."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(exc.strerror or str(exc)) from None
+    head, digest, body = (
+        data[: len(_MAGIC)],
+        data[len(_MAGIC) : len(_MAGIC) + 64],
+        data[len(_MAGIC) + 65 :],
+    )
+    if head != _MAGIC:
+        raise ValueError("not a checkpoint of this program")
+    if hashlib.sha256(body).hexdigest().encode() != digest:
+        raise ValueError("checksum mismatch (truncated or corrupted)")
+    try:
+        state = pickle.loads(body)  # our own file, verified by its checksum
+    except Exception as exc:  # unpickling can raise nearly anything
+        raise ValueError(f"cannot be loaded ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
+        raise ValueError(f"checkpoint schema is not {CHECKPOINT_SCHEMA}")
+    return state
+
+
+def read_checkpoint(run_dir: Path) -> dict[str, Any]:
+    """The newest usable checkpoint of ``run_dir``: the latest, or else the one before it."""
+    run_dir = Path(run_dir)
+    latest, previous = run_dir / CHECKPOINT, run_dir / PREVIOUS_CHECKPOINT
+    if not latest.exists() and not previous.exists():
+        raise BadInput(f"--resume {run_dir}: no {CHECKPOINT} there")
+    try:
+        return _load_checkpoint(latest)
+    except ValueError as first:
+        if not previous.exists():
+            raise BadInput(f"--resume {run_dir}: {CHECKPOINT}: {first}") from None
+        try:
+            state = _load_checkpoint(previous)
+        except ValueError as second:
+            raise BadInput(
+                f"--resume {run_dir}: {CHECKPOINT}: {first}; {PREVIOUS_CHECKPOINT}: {second}"
+            ) from None
+        print(
+            f"evo: {latest}: {first}; resuming from {PREVIOUS_CHECKPOINT}",
+            file=sys.stderr,
+        )
+        return state

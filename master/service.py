@@ -14,8 +14,6 @@ should it still come, is dropped.
 from __future__ import annotations
 
 import logging
-import os
-import pickle
 import queue
 import signal
 import threading
@@ -33,14 +31,12 @@ from evo_iupg.common.core.task import Task
 from evo_iupg.common.transport.session import Keys, open_session
 from evo_iupg.common.transport.wire import WireError, decode, encode, job_to_wire, result_from_wire
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.run import RunSpec, build, summary
-from evo_iupg.master.rundir import EVENTS, RunDir
+from evo_iupg.master.run import RunSpec, build, restore_search, summary
+from evo_iupg.master.rundir import RunDir, read_checkpoint
 from evo_iupg.master.search import Search
 
 log = logging.getLogger("evo.master")
 
-CHECKPOINT = "checkpoint.pkl"
-CHECKPOINT_SCHEMA = 1
 PARK_S = 2.0  # a parked job request is answered "idle" after this long (workers ask again)
 DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" this long
 
@@ -86,12 +82,11 @@ class MasterService:
         self.issuer = uuid.uuid4().hex[:12]
         self._interrupted = False
         self.gone: set[str] = set()  # workers whose liveliness token went away
+        self.rundir = RunDir(self.out, resume=resume)
         if resume:
             self.task, self.search = self._restore()
         else:
             self.task, self.search = build(spec)
-        self.rundir = RunDir(self.out)
-        if not resume:
             self.rundir.write_config(spec.to_json())
         self.progress = Progress(spec, enabled=show_progress)
         self._published_version = -1
@@ -354,40 +349,26 @@ class MasterService:
 
     # ------------------------------------------------------------- checkpoint
     def checkpoint(self) -> None:
-        """Atomically write the whole search state and where the event log stood."""
-        self.rundir.flush()
-        state = {
-            "schema": CHECKPOINT_SCHEMA,
-            "spec": self.spec.to_json(),
-            "run_id": self.keys.run_id,
-            "search": self.search,
-            "events_offset": (self.out / EVENTS).stat().st_size,
-            "counters": self.counters,
-        }
-        tmp = self.out / f".{CHECKPOINT}.tmp"
-        with open(tmp, "wb") as fh:
-            pickle.dump(state, fh, protocol=pickle.HIGHEST_PROTOCOL)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, self.out / CHECKPOINT)
+        """The whole search state and where the event log stood."""
+        self.rundir.write_checkpoint(
+            {
+                "spec": self.spec.to_json(),
+                "run_id": self.keys.run_id,
+                "search": self.search,
+                "events_offset": self.rundir.events_size(),
+                "counters": self.counters,
+            }
+        )
 
     def _restore(self) -> tuple[Task, Search]:
         state = read_checkpoint(self.out)
-        if state["run_id"] != self.keys.run_id:
+        if state["run_id"] and state["run_id"] != self.keys.run_id:  # "": a serial run's
             raise BadInput(
                 f"--resume {self.out}: checkpoint is of run {state['run_id']!r}, "
                 f"not {self.keys.run_id!r}"
             )
-        task, _ = build(self.spec)
-        search: Search = state["search"]
-        search.attach(task)
-        self.counters = state["counters"]
-        # the log after the checkpoint describes work this state never saw: cut it off
-        with open(self.out / EVENTS, "r+b") as fh:
-            fh.truncate(state["events_offset"])
-        # in-flight jobs of the dead master are issued again
-        for job_id in list(search.jobs):
-            search.requeue(job_id)
+        task, search = restore_search(self.spec, state, self.rundir)
+        self.counters = state["counters"] or ServiceCounters()
         search.events.append(
             {
                 "type": "resume",
@@ -396,17 +377,3 @@ class MasterService:
             }
         )
         return task, search
-
-
-def read_checkpoint(run_dir: Path) -> dict[str, Any]:
-    path = Path(run_dir) / CHECKPOINT
-    try:
-        with open(path, "rb") as fh:
-            state = pickle.load(fh)  # our own file, in the run directory the user named
-    except FileNotFoundError:
-        raise BadInput(f"--resume {run_dir}: no {CHECKPOINT} there") from None
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
-        raise BadInput(f"--resume {run_dir}: unreadable checkpoint ({exc})") from None
-    if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
-        raise BadInput(f"--resume {run_dir}: checkpoint schema is not {CHECKPOINT_SCHEMA}")
-    return state

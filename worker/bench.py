@@ -59,26 +59,17 @@ def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> tu
     # a realistic front: members spread below the reachable maximum, never dominating u
     bar = rng.uniform(0.0, 0.3, size=(front_size, n_obj))
     total, elapsed = 0, 0.0
-    in_physics = [0.0]
-    step = p.stepSimulation
-    clock = time.perf_counter
-
-    def timed_step(*args: Any, **kwargs: Any) -> Any:
-        t0 = clock()
-        out = step(*args, **kwargs)
-        in_physics[0] += clock() - t0
-        return out
-
-    p.stepSimulation = timed_step
+    task.sim.physics_s = 0.0  # the task's own stepping call times itself from now on
     try:
         for i in range(episodes):
             job = Job(i, i, task.random_genome(rng), 0, 0, (0,), (0,), bar=bar)
             result = evaluate(task, job, 0, Stopping.parse("both"))
             total += result.steps_simulated
             elapsed += result.wall_s
+        in_physics = task.sim.physics_s
     finally:
-        p.stepSimulation = step
-    return total / elapsed, total / in_physics[0]
+        task.sim.physics_s = None
+    return total / elapsed, total / in_physics
 
 
 def bench(task: Task, episodes: int = 10) -> dict[str, float]:

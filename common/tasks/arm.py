@@ -290,6 +290,7 @@ class ArmTask(SimulatedTask):
         n_training: int,
     ) -> Episode:
         cid = self.sim.cid
+        step = self.sim.stepper()
         t = self.steps_per_env
         net = CTRNN(SHAPE, self.controller_genes(genome), self.physics.control_dt)
         flips = (rng.random((t, N_TACTILE)) < self.flip_probability).tolist()
@@ -330,7 +331,7 @@ class ArmTask(SimulatedTask):
                 positionGains=gains,
                 physicsClientId=cid,
             )
-            p.stepSimulation(physicsClientId=cid)
+            step(physicsClientId=cid)
             yield tuple(full[k] for k in selected)
         return {"hidden": hidden}
 

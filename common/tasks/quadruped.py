@@ -220,7 +220,7 @@ class QuadrupedTask(SimulatedTask):
         get_link = p.getLinkState
         to_matrix = p.getMatrixFromQuaternion
         set_motors = p.setJointMotorControlArray
-        step = p.stepSimulation
+        step = self.sim.stepper()
         position_control = p.POSITION_CONTROL
         inv_range = 1.0 / SENSOR_RANGE
         sensors = [0.0] * N_SENSORS

@@ -9,8 +9,10 @@ and solver settings, so :meth:`Sim.reset` re-applies all of them.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pybullet as p
@@ -67,9 +69,23 @@ class Sim:
         p.changeDynamics(plane, -1, lateralFriction=friction, physicsClientId=cid)
         return plane
 
-    def step(self) -> None:
-        """One control step (``substeps`` physics steps)."""
-        p.stepSimulation(physicsClientId=self.cid)
+    #: seconds spent inside physics steps, counted only once set to a number (``evo bench``)
+    physics_s: float | None = None
+
+    def stepper(self) -> Callable[..., Any]:
+        """The call that advances one control step (``substeps`` physics steps); tasks bind it
+        once per episode. Timed when :attr:`physics_s` is a number, bare otherwise."""
+        if self.physics_s is None:
+            return p.stepSimulation
+        clock = time.perf_counter
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = clock()
+            out = p.stepSimulation(*args, **kwargs)
+            self.physics_s = (self.physics_s or 0.0) + clock() - t0
+            return out
+
+        return timed
 
     def close(self) -> None:
         if self.cid is not None and p.isConnected(self.cid):

@@ -1,0 +1,94 @@
+"""`evo run --resume`: a killed serial run continues from its checkpoint to the very history
+an uninterrupted run has; run directories hold one run; corrupted checkpoints fall back."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from cli_runner import command, evo
+
+SETS = [
+    "--set", "population=100", "--set", "generations=20", "--set", "points=10",
+    "--set", "vector_length=2000", "--set", "checkpoint_s=0.2",
+]  # fmt: skip
+RUN = ["run", "symreg", "--preset", "tiny", "--workers", "0", "--quiet", "--seed", "3", *SETS]
+
+
+def summary(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def evaluation_events(run_dir: Path) -> list[dict]:
+    rows = [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
+    return [r for r in rows if r["type"] == "evaluation"]
+
+
+def kill_after_checkpoints(args: list[str], run_dir: Path) -> None:
+    """SIGKILL the run once it has written two checkpoints (the newest and the one before)."""
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (run_dir / "checkpoint.prev.pkl").exists():
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_a_killed_serial_run_resumes_to_the_uninterrupted_history(tmp_path):
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert evo(*RUN, "--out", str(whole)).returncode == 0
+    kill_after_checkpoints([*command("evo"), *RUN, "--out", str(cut)], cut)
+    assert not (cut / "summary.json").exists()
+    resumed = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
+    assert resumed.returncode == 0, resumed.stderr
+    a, b = summary(whole), summary(cut)
+    assert a["front_history_sha256"] == b["front_history_sha256"]
+    assert a["evaluations"] == b["evaluations"] == len(evaluation_events(cut))
+    assert a["steps_simulated"] == b["steps_simulated"]
+    # the log holds every evaluation exactly once: each job's answer appears once
+    jobs = [
+        (e["genome_id"], e["generation"], e["training_set_size"]) for e in evaluation_events(cut)
+    ]
+    assert len(jobs) == len(set(jobs))
+
+
+def test_a_second_run_into_a_run_directory_is_refused_and_leaves_it_untouched(tmp_path):
+    out = tmp_path / "run"
+    first = ["run", "symreg", "--preset", "tiny", "--workers", "0", "--quiet", "--out", str(out)]
+    assert evo(*first, "--seed", "1").returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    second = evo(*first, "--seed", "2")
+    assert second.returncode == 2
+    assert second.stderr.strip().count("\n") == 0 and "--resume" in second.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_corrupted_checkpoint_falls_back_to_the_previous_one(tmp_path):
+    cut = tmp_path / "cut"
+    kill_after_checkpoints([*command("evo"), *RUN, "--out", str(cut)], cut)
+    latest = cut / "checkpoint.pkl"
+    latest.write_bytes(latest.read_bytes()[:100] + b"garbage" * 50)
+    resumed = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "checksum mismatch" in resumed.stderr and "checkpoint.prev.pkl" in resumed.stderr
+    assert summary(cut)["evaluations"] == len(evaluation_events(cut))
+
+
+def test_checkpoints_that_are_both_unusable_give_one_line_and_exit_2(tmp_path):
+    cut = tmp_path / "cut"
+    kill_after_checkpoints([*command("evo"), *RUN, "--out", str(cut)], cut)
+    (cut / "checkpoint.pkl").write_bytes(b"nonsense")
+    (cut / "checkpoint.prev.pkl").write_bytes(b"")
+    resumed = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
+    assert resumed.returncode == 2
+    assert resumed.stderr.count("\n") == 1 and "not a checkpoint" in resumed.stderr
