@@ -5,6 +5,7 @@ Bad input: one line on stderr, exit code 2; no traceback.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -19,12 +20,15 @@ except ImportError:  # pragma: no cover - depends on the installed typer
     from typer import TyperException as _CliError
 
 
+EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+DEBUG_ENV = "EVO_DEBUG"  # set to 1 for tracebacks instead of one-line errors
 
 
 def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
-    """Run ``app``; map bad input to one line on stderr and exit code 2, never a traceback."""
+    """Run ``app``: bad input is one line on stderr and exit code 2, any other escaping
+    exception one line and exit code 1; tracebacks only with ``EVO_DEBUG=1``."""
     args = sys.argv[1:] if argv is None else argv
     if not args:
         args = ["--help"]
@@ -46,6 +50,22 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     except KeyboardInterrupt:
         print(f"{prog}: interrupted (summary written)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:  # a path the user gave that the checks where it entered missed
+        if os.environ.get(DEBUG_ENV):
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"{prog}: error:{where} {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # anything else is our bug: one line, the traceback on request
+        if os.environ.get(DEBUG_ENV):
+            raise
+        message = " ".join(str(exc).split()) or "no message"
+        print(
+            f"{prog}: internal error: {type(exc).__name__}: {message} "
+            f"(set {DEBUG_ENV}=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
     if isinstance(code, int) and not isinstance(code, bool):
         if code == EXIT_INTERRUPTED:
             print(f"{prog}: interrupted (checkpoint and summary written)", file=sys.stderr)

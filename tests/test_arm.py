@@ -7,7 +7,6 @@ import json
 import math
 
 import numpy as np
-import pybullet as p
 import pytest
 from cli_runner import evo
 from evo_iupg.common.core.bound import bound
@@ -21,6 +20,7 @@ from evo_iupg.common.tasks.arm import (
     sense,
     shape_of,
 )
+from evo_iupg.common.tasks.bullet import p
 from evo_iupg.master.run import build, resolve_spec
 from hypothesis import given, settings
 from hypothesis import strategies as st

@@ -66,3 +66,38 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     assert needle in lines[0]
     assert "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["run", ":"], "module:Class"),
+        (["run", ".x:Y"], "module:Class"),
+        (["run", "evo_iupg.common.core.task:Task"], "abstract"),
+        (["run", "os:path"], "not a Task subclass"),
+        (["run", "symreg", "--out", "/dev/null"], "not a directory"),
+        (["run", "symreg", "--out", "{somefile}/sub"], "cannot create"),
+        (["run", "symreg", "--out", "/proc/nope/x"], "cannot create"),
+        (["run", "quadruped", "--set", "nosuchkey=1"], "nosuchkey"),
+        (["run", "arm", "--set", "objectives=2"], "objectives"),
+        (["run", "symreg", "--deterministic", "--workers", "2"], "--deterministic"),
+        (["run", "--resume", "{tmp}"], "is this a run directory"),
+        (["run"], "TASK"),
+        (["replay", "{tmp}"], "config.json"),
+        (["run", "symreg", "--set", "order=random"], "order"),
+        (["run", "quadruped", "--set", "dominance=weak"], "dominance"),
+    ],
+)
+def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path, args, needle):
+    (tmp_path / "somefile").write_text("")
+    args = [a.format(somefile=tmp_path / "somefile", tmp=tmp_path) for a in args]
+    res = (
+        evo(*args, "--preset", "tiny", cwd=tmp_path, timeout=60)
+        if args[0] == "run"
+        else evo(*args, cwd=tmp_path, timeout=60)
+    )
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr  # no pybullet banner, no traceback
+    assert needle in lines[0]

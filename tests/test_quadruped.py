@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 import pytest
 from cli_runner import evo
 from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.tasks.bullet import p
 from evo_iupg.common.tasks.quadruped import JOINT_LIMITS, N_ENVS, QuadrupedTask, target_position
 from evo_iupg.master.run import build, resolve_spec
 

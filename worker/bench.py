@@ -14,10 +14,10 @@ import time
 from typing import Any
 
 import numpy as np
-import pybullet as p
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.task import Task
+from evo_iupg.common.tasks.bullet import p
 
 
 def raw_steps_per_s(task: Any, episodes: int, env_id: int = 0) -> float:

@@ -9,8 +9,6 @@ makes runs with and without stopping identical.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 # Distinct stream tags so that the master stream and evaluation streams never coincide.
@@ -32,14 +30,3 @@ def task_data_rng(seed: int, *key: int) -> np.random.Generator:
     """Generator for a task's own fixed data (targets, training points), keyed by ``key``."""
     entropy = [seed, _TASK_DATA_STREAM, *key]
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy)))
-
-
-def rng_state(rng: np.random.Generator) -> dict[str, Any]:
-    """A JSON/msgpack-safe snapshot of a generator, for checkpoints."""
-    return rng.bit_generator.state
-
-
-def rng_from_state(state: dict[str, Any]) -> np.random.Generator:
-    bit_generator = np.random.PCG64()
-    bit_generator.state = state
-    return np.random.Generator(bit_generator)

@@ -14,7 +14,9 @@ there too) or given directly as ``module:Class``.
 from __future__ import annotations
 
 import importlib
+import inspect
 import os
+import re
 import sys
 from abc import ABC, abstractmethod
 from collections.abc import Generator, Mapping, Sequence
@@ -170,12 +172,17 @@ def builtin_tasks() -> dict[str, str]:
     return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 
+_TARGET = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
+
+
 def load_task_class(name: str) -> type[Task]:
-    """Resolve a task by registered name or as ``module:Class``."""
+    """Resolve a task by registered name or as ``module:Class``; BadInput names the problem."""
     target = name if ":" in name else builtin_tasks().get(name)
     if target is None:
         known = ", ".join(sorted(builtin_tasks())) or "none registered"
         raise BadInput(f"unknown task '{name}' (known: {known}; or give module:Class)")
+    if not _TARGET.match(target):
+        raise BadInput(f"task '{name}': give a registered name or module:Class (a dotted module)")
     module_name, _, attr = target.partition(":")
     if ":" in name and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # module:Class from the current directory, as python -m does
@@ -184,6 +191,11 @@ def load_task_class(name: str) -> type[Task]:
         cls = getattr(module, attr)
     except (ImportError, AttributeError) as exc:
         raise BadInput(f"cannot load task '{name}' from {target}: {exc}") from None
+    except Exception as exc:  # a user's module may fail on import in any way
+        raise BadInput(f"task '{name}': importing {module_name} failed: {exc!r}") from None
     if not (isinstance(cls, type) and issubclass(cls, Task)):
-        raise BadInput(f"task '{name}': {target} is not a common.task.Task subclass")
+        raise BadInput(f"task '{name}': {target} is not a Task subclass ({Task.__module__}.Task)")
+    if inspect.isabstract(cls):
+        missing = ", ".join(sorted(cls.__abstractmethods__))
+        raise BadInput(f"task '{name}': {target} is abstract (it does not implement {missing})")
     return cls

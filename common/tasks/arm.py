@@ -28,12 +28,12 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-import pybullet as p
 from evo_iupg.common.core.bound import Objective
 from evo_iupg.common.core.config import Field
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.genome import BoxSpace, GeneBlock
 from evo_iupg.common.core.task import Episode
+from evo_iupg.common.tasks.bullet import p
 from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
 from evo_iupg.common.tasks.sim import PAPER_ROBOT_PRESET, LinkTable, PhysicsSettings, SimulatedTask
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-import pybullet as p
 from evo_iupg.common.core.task import Task
+from evo_iupg.common.tasks.bullet import p
 
 #: The paper's evolutionary settings for both robots (III-E, IV): 200 genomes, 1000 time steps
 #: per environment, per-gene mutation probability 0.05, runs of 30 CPU hours.
