@@ -329,6 +329,20 @@ def report(
             print(path)
 
 
+@app.command("config")
+def config_(
+    task: Annotated[str, typer.Argument(help="a registered task or module:Class")],
+    preset: Annotated[str | None, typer.Option(help="show this preset's values")] = None,
+) -> None:
+    """List every config key of a task: default (or the preset's value), range and help."""
+    from evo_iupg.common.core.config import describe_fields
+    from evo_iupg.common.core.task import load_task_class
+
+    cls = load_task_class(task)
+    for line in describe_fields(cls.config_fields(), cls.presets, preset):
+        print(line)
+
+
 @app.command()
 def check(
     task: Annotated[str, typer.Argument(help="a registered task or module:Class")],

@@ -119,6 +119,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         search.milestones_key: list(search.milestones),
         "training_set": list(search.training_set),
         "front_history_sha256": search.front_history_sha256,
+        "front_history_sha256_at": {str(n): h for n, h in sorted(search.history_at.items())},
         "requeued_jobs": c.requeued_jobs,
         "void_stops": c.void_stops,
         "dropped_messages": dropped_messages,

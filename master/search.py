@@ -126,6 +126,9 @@ class Search(ABC):
         self.success = False
         self.stop_reason = ""
         self._history = HistoryHash()
+        #: the history hash after 16, 32, 64, ... evaluations: runs that stopped at different
+        #: points (time budgets) still compare like with like on their common prefix
+        self.history_at: dict[int, str] = {}
         self._next_genome_id = 0
         self._next_job_id = 0
         self._start_clocks()
@@ -177,6 +180,9 @@ class Search(ABC):
         return job
 
     def _check_budget(self) -> None:
+        n = self.counters.evaluations
+        if n >= 16 and n & (n - 1) == 0 and n not in self.history_at:
+            self.history_at[n] = self._history.hexdigest()
         if self.done:
             return
         reason = self.budget.exhausted(self.counters, self.wall_s(), self.cpu_s())

@@ -4,15 +4,19 @@ default-deny access control), and the compose file runs the commands the docs sh
 from __future__ import annotations
 
 import re
+import shlex
 import shutil
 import subprocess
 import threading
+import tomllib
 from pathlib import Path
 
 import pytest
+import typer
 import yaml
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, session_config
+from evo_iupg.master.cli import master_app, worker_app
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.service import MasterService
@@ -133,10 +137,18 @@ def test_compose_file_parses_and_runs_the_documented_commands():
     docs = documented_commands()
     for name in ["master", *workers]:
         command = services[name]["command"]
-        command = " ".join(command) if isinstance(command, list) else " ".join(command.split())
-        assert command in docs, f"{name}: {command!r} is not in docs/deploy.md"
-    assert (DEPLOY / "Dockerfile").exists()
+        argv = command if isinstance(command, list) else shlex.split(command)
+        assert " ".join(argv) in docs, f"{name}: {argv!r} is not in docs/deploy.md"
+        # and the real command line accepts it (parsed, not run)
+        program, *args = argv
+        app = {"evo-master": master_app, "evo-worker": worker_app}[program]
+        typer.main.get_command(app).make_context(program, list(args))
+
+
+def test_the_image_copies_every_folder_the_package_installs():
+    with open(ROOT / "pyproject.toml", "rb") as fh:
+        package_dirs = set(tomllib.load(fh)["tool"]["setuptools"]["package-dir"].values())
     dockerfile = (DEPLOY / "Dockerfile").read_text()
-    assert (
-        "pip install" in dockerfile and "evo-worker" in (DEPLOY / "docker-compose.yml").read_text()
-    )
+    copied = set(re.findall(r"^COPY (\S+) \./\1$", dockerfile, re.M))
+    assert package_dirs <= copied, package_dirs - copied
+    assert re.search(r"^RUN pip install [^\n]*\.(\s|$)", dockerfile, re.M)

@@ -14,6 +14,8 @@ import pytest
 from cli_runner import command
 from evo_iupg.master.embedded import free_loopback_port
 
+pytestmark = pytest.mark.slow  # real processes killed and restarted; still in the default suite
+
 
 def evaluations_logged(run_dir: Path) -> int:
     path = run_dir / "events.jsonl"

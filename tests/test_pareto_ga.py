@@ -61,6 +61,9 @@ def test_stopping_takes_the_decisions_of_the_full_run(mode):
     assert full.counters.steps_simulated == variant["ws0bs0"]
     assert stopped.counters.steps_simulated < full.counters.steps_simulated
     assert set(variant) == set(VARIANTS)
+    # between stopping really cut environments short of the last one in the order
+    assert variant["ws0bs1"] < variant["ws0bs0"]
+    assert stopped.counters.envs_by_variant["ws0bs1"] < stopped.counters.envs_by_variant["ws0bs0"]
 
 
 def test_results_of_an_earlier_epoch_are_discarded():

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from cli_runner import evo
 from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.tasks import quadruped
 from evo_iupg.common.tasks.bullet import p
 from evo_iupg.common.tasks.quadruped import JOINT_LIMITS, N_ENVS, QuadrupedTask, target_position
 from evo_iupg.master.run import build, resolve_spec
@@ -96,11 +97,15 @@ def test_targets_lie_on_the_arc_ten_metres_away():
     assert all(y > 7.0 for _, y in points)
 
 
-def test_a_robot_near_the_target_scores_higher():
+def test_a_robot_near_the_target_scores_higher(monkeypatch):
     task = make_task(steps_per_env=5)
     genome = task.random_genome(np.random.default_rng(1))
     far = np.mean(list(task.episode(genome, 5, evaluation_rng(0, 0, 5))), axis=0)
     assert np.all(far < 0.15)  # 10 m away: little signal
+    # the same robot and controller with the target 1 m ahead instead of 10 m
+    monkeypatch.setattr(quadruped, "target_position", lambda env_id, distance=10.0: (0.0, 1.0))
+    near = np.mean(list(task.episode(genome, 5, evaluation_rng(0, 0, 5))), axis=0)
+    assert np.all(near > 0.8) and np.all(near > far + 0.6)
     task.close()
 
 
@@ -144,10 +149,13 @@ def test_report_writes_its_figures(exactness_pair, tmp_path):
     res = evo("report", str(exactness_pair["both"]), "--out", str(tmp_path / "r"))
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "r" / "fig3.png").stat().st_size > 1000
+    text = (tmp_path / "r" / "summary.txt").read_text()
+    s = json.loads((exactness_pair["both"] / "summary.json").read_text())
+    assert f"success: {s['success']}  stop_reason: {s['stop_reason']}" in text
     assert (
-        "budget" in (tmp_path / "r" / "summary.txt").read_text()
-        or "success" in (tmp_path / "r" / "summary.txt").read_text()
+        f"evaluations: {s['evaluations']}  stopped evaluations: {s['stopped_evaluations']}" in text
     )
+    assert f"steps simulated: {s['steps_simulated']}" in text
 
 
 def test_bench_prints_both_figures():

@@ -109,9 +109,13 @@ COMMON_FIELDS: dict[str, Field] = {
     "budget.evaluations": Field(int, 0, 0, None, "stop after this many evaluations (0: none)"),
     "budget.steps": Field(int, 0, 0, None, "stop after this many simulated steps (0: none)"),
     "budget.wall_s": Field(float, 0.0, 0.0, None, "stop after this many wall seconds (0: none)"),
-    "budget.cpu_s": Field(float, 108_000.0, 0.0, None, "master CPU seconds (paper: 30 h)"),
+    "budget.cpu_s": Field(
+        float, 108_000.0, 0.0, None, "CPU seconds of master and workers together (paper: 30 h)"
+    ),
     "checkpoint_s": Field(float, 60.0, 0.1, None, "checkpoint interval in seconds"),
-    "lease_s": Field(float, 10.0, 0.1, None, "requeue a job after this long without heartbeat"),
+    "lease_s": Field(
+        float, 10.0, 0.1, None, "distributed runs: requeue a job after this long without heartbeat"
+    ),
     "order": Field(
         str,
         "recency",
@@ -185,3 +189,25 @@ def resolve(
                 raise BadInput(f"unknown config key '{key}'")
             config[key] = fields[key].parse(key, raw)
     return config
+
+
+def describe_fields(
+    fields: Mapping[str, Field], presets: Mapping[str, Mapping[str, Any]], preset: str | None
+) -> list[str]:
+    """One line per key: name, value (the preset's where it sets one), range, help."""
+    if preset is not None and preset not in presets:
+        raise BadInput(f"unknown preset '{preset}' (choose from {', '.join(presets)})")
+    chosen = presets[preset] if preset is not None else {}
+    width = max(len(k) for k in fields)
+    lines = []
+    for key in sorted(fields):
+        f = fields[key]
+        value = chosen.get(key, f.default)
+        kind = f.kind if isinstance(f.kind, str) else f.kind.__name__
+        bounds = ""
+        if f.lo is not None or f.hi is not None:
+            lo = "" if f.lo is None else (str(f.lo) if f.kind is int else f"{f.lo:g}")
+            hi = "" if f.hi is None else (str(f.hi) if f.kind is int else f"{f.hi:g}")
+            bounds = f" [{lo}, {hi}]"
+        lines.append(f"{key:<{width}}  {value!s:<12} {kind}{bounds}  {f.help}")
+    return lines
