@@ -1,7 +1,7 @@
 """Across runs: the cost of shaping per stopping variant (Bongard 2011, Fig. 5 and Table II).
 
 For every run, each conquest event records, for all four WS x BS variants, the steps that
-variant would have simulated up to that moment (exact counterfactuals, SPEC 2). The mean over
+variant would have simulated up to that moment (exact counterfactuals). The mean over
 runs of that cost against k (environments conquered), with linear and quadratic fits, shows
 how run time grows: the paper reports polynomial growth without stopping and nearly linear
 growth with both kinds. The nonlinear contribution is a2 / (a1 + a2) of the quadratic fit

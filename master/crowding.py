@@ -7,7 +7,7 @@ and stopped once its accumulated error exceeds *both* parents' errors: it could 
 neither, whichever it aligned with. After every generation one new point joins the training
 set and every member is evaluated on it.
 
-**Alignment rule (SPEC 4.3, needed for exactness).** Each child is aligned with its nearer
+**Alignment rule (needed for exactness).** Each child is aligned with its nearer
 parent; if both children align with the same parent only the lower-error child competes; a
 child replaces its aligned parent iff its error is strictly lower. A stopped child cannot be
 aligned (its outputs are incomplete), but it never matters: its error exceeds both parents', so

@@ -1,4 +1,4 @@
-"""Steady-state asynchronous Pareto GA with shaping (Bongard 2011, III-C and III-E; SPEC 3).
+"""Steady-state asynchronous Pareto GA with shaping (Bongard 2011, III-C and III-E).
 
 An ask/tell state machine: :meth:`ParetoShapingGA.ask` hands out the next job (or ``None`` when
 the GA must wait for results), :meth:`ParetoShapingGA.tell` takes a result. The serial driver

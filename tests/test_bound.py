@@ -1,4 +1,4 @@
-"""Properties of the optimistic bound (SPEC 2): starts at Hmax, never rises, ends at f."""
+"""Properties of the optimistic bound: starts at Hmax, never rises, ends at f."""
 
 from __future__ import annotations
 

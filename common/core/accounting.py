@@ -1,4 +1,4 @@
-"""Exact counterfactual cost of the four stopping variants (SPEC 2, "Accounting").
+"""Exact counterfactual cost of the four stopping variants.
 
 The evaluator records where a candidate's bound first became dominated, whatever the mode it
 ran in. Because runs with and without stopping take identical decisions (the exactness

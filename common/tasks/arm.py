@@ -1,4 +1,4 @@
-"""Anthropomorphic arm with evolved hand morphology (Bongard 2011, III-A-2, Table I; SPEC 4.2).
+"""Anthropomorphic arm with evolved hand morphology (Bongard 2011, III-A-2, Table I).
 
 A fixed trunk, upper arm, forearm, hand and four fingers of three phalanges: 16 bodies, 18
 actuated DOF (shoulder 2, elbow 1, wrist 3, one per phalanx joint). Each genome carries, next to
@@ -11,7 +11,7 @@ i % 2. Objectives, any non-empty subset of (``objectives`` = "GAL" bits):
 
 - G (eq. 4): mean of the 12 range sensors;
 - A (eq. 5): active categorical perception over the hidden neurons' traces, normalised over the
-  training set (SPEC): terms toward environments with the same shape reward nearness, others
+  training set: terms toward environments with the same shape reward nearness, others
   distance. A couples environments; see :meth:`ArmTask.episode_in` for how its bound keeps the
   core's contract;
 - L (eq. 6): [any tactile sensor on] x shoulder lift, max(0, angle / 30 deg).

@@ -1,4 +1,4 @@
-"""Quadruped locomotion toward 12 targets (Bongard 2011, III-A-1; SPEC 4.1).
+"""Quadruped locomotion toward 12 targets (Bongard 2011, III-A-1).
 
 Two 2 x 1 x 0.25 m trunk halves on a 2-DOF waist, four legs (radius 0.1 m, length 1 m) on
 2-DOF hips: ten motors driven by a 10-neuron CTRNN fed by 4 tactile and 3 distance sensors.

@@ -1,4 +1,4 @@
-"""Vector symbolic regression (Bongard 2011, V-A; SPEC 4.3).
+"""Vector symbolic regression (Bongard 2011, V-A).
 
 Expression trees over the operators {+, sin, cos} and the leaves {x, constant in [-1, 1]}.
 Inputs and outputs are vectors (length 1000 in the paper): one training *point* is a vector x

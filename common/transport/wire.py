@@ -1,4 +1,4 @@
-"""The wire format between master and workers (SPEC 5).
+"""The wire format between master and workers.
 
 Every message is a msgpack map ``{"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body":
 ...}``. numpy arrays travel as ``{"__nd__": [dtype, shape, bytes]}`` (exact, any dtype);
