@@ -35,16 +35,15 @@ def dominates(b: np.ndarray, a: np.ndarray, rule: str = STRICT) -> np.ndarray:
     ``b`` (F x K) against ``a`` (K) gives the mask of rows dominating ``a``; ``b`` (K) against
     ``a`` (F x K) the mask of rows ``b`` dominates; two vectors give a 0-d boolean.
     """
-    b = np.asarray(b, dtype=np.float64)
-    a = np.asarray(a, dtype=np.float64)
+    # ufuncs rather than operators: they accept lists as well as arrays, without copies
     if rule == STRICT:
-        return np.all(b > a, axis=-1)
-    return np.all(b >= a, axis=-1) & np.any(b > a, axis=-1)
+        return np.greater(b, a).all(axis=-1)
+    return np.greater_equal(b, a).all(axis=-1) & np.greater(b, a).any(axis=-1)
 
 
 def any_dominates(rows: np.ndarray, point: np.ndarray, rule: str = STRICT) -> bool:
     """True iff some row of ``rows`` (F x K, F may be 0) dominates ``point``."""
-    return bool(rows.shape[0]) and bool(np.any(dominates(rows, point, rule)))
+    return rows.shape[0] > 0 and bool(dominates(rows, point, rule).any())
 
 
 def non_dominated_mask(points: np.ndarray, rule: str = STRICT) -> np.ndarray:

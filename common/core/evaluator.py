@@ -61,6 +61,7 @@ class _Bar:
             rows = np.zeros((0, n_objectives))
         self.rows = rows
         self.rule = rule
+        self.strict = rule == STRICT
         self.count = rows.shape[0]
         self.col_max = [float(x) for x in rows.max(axis=0)] if self.count else []
 
@@ -68,16 +69,18 @@ class _Bar:
         """The quick reject: False proves no row dominates ``u`` plus any guard >= 0."""
         if not self.count:
             return False
-        if self.rule == STRICT:  # a row must exceed u_k + guard_k >= u_k in every k
-            return all(uk < mk for uk, mk in zip(u, self.col_max, strict=True))
-        return all(uk <= mk for uk, mk in zip(u, self.col_max, strict=True))
+        if self.strict:  # a row must exceed u_k + guard_k >= u_k in every k
+            for uk, mk in zip(u, self.col_max, strict=True):
+                if uk >= mk:
+                    return False
+        else:
+            for uk, mk in zip(u, self.col_max, strict=True):
+                if uk > mk:
+                    return False
+        return True
 
-    def dominates(self, u: list[float], magnitude: list[float], ops: int) -> bool:
-        """Does a row dominate the bound ``u`` plus its rounding guard?"""
-        guarded = np.array(
-            [uk + accumulation_guard(m, ops) for uk, m in zip(u, magnitude, strict=True)]
-        )
-        return any_dominates(self.rows, guarded, self.rule)
+    def dominates(self, u: np.ndarray) -> bool:
+        return any_dominates(self.rows, u, self.rule)
 
 
 def evaluate(
@@ -176,13 +179,22 @@ def evaluate(
                             bar = _Bar(fresher, n_obj, job.rule)
                     remaining = t - done
                     u = [(const[k] + (sums[k] + remaining * hmax[k]) / t) / e for k in range(n_obj)]
-                    if bar.may_dominate(u):
+                    # without the guard first: a guarded domination implies an unguarded one,
+                    # so the guard is only worked out at the (one) step that may stop
+                    if bar.may_dominate(u) and bar.dominates(np.array(u)):
                         # |u_k|'s terms: |C|_k, this environment's |S| and the rest at |Hmax|
-                        size = [
-                            (const_size[k] + (abs(sums[k]) + remaining * abs_hmax[k]) / t) / e
-                            for k in range(n_obj)
-                        ]
-                        if bar.dominates(u, size, ops):
+                        guarded = np.array(
+                            [
+                                uk
+                                + accumulation_guard(
+                                    (const_size[k] + (abs(sums[k]) + remaining * abs_hmax[k]) / t)
+                                    / e,
+                                    ops,
+                                )
+                                for k, uk in enumerate(u)
+                            ]
+                        )
+                        if bar.dominates(guarded):
                             first_dominated = (position, done)
                 if first_dominated is not None and stopping.within and done < t:
                     break
