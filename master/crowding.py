@@ -29,8 +29,14 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.bound import fitness
+from evo_iupg.common.core.counterfactual import FLOOR, HINDSIGHT
 from evo_iupg.common.core.jobs import Job, Result
-from evo_iupg.common.core.ordering import EnvironmentOrder, recency_order
+from evo_iupg.common.core.ordering import (
+    ORDER_NAMES,
+    ORDERS,
+    parent_order,
+    population_order,
+)
 from evo_iupg.common.core.task import CrowdingTask
 from evo_iupg.master.search import Budget, Search
 
@@ -61,12 +67,19 @@ class DeterministicCrowding(Search):
         rng: np.random.Generator,
         population: int,
         budget: Budget,
-        order: EnvironmentOrder = recency_order,
+        order: str = "recency",
+        account_orders: bool = False,
     ) -> None:
         if population % 2:
             raise ValueError("deterministic crowding needs an even population")
         super().__init__(task, rng, budget)
+        if order not in ORDER_NAMES:
+            raise ValueError(f"unknown environment order {order!r}")
         self.order = order
+        #: put every order in each child job, for its exact cost (a run without stopping)
+        self.account_orders = account_orders
+        if account_orders:
+            self.counters.steps_by_order = dict.fromkeys((*ORDER_NAMES, HINDSIGHT, FLOOR), 0)
         self.mutation_rate = float(task.config["mutation_rate"])
         self.crossover_rate = float(task.config["crossover_rate"])
         self.generations = task.generations
@@ -82,7 +95,7 @@ class DeterministicCrowding(Search):
         self._outstanding = 0
         self.phase = "evaluate"
         for slot, ind in enumerate(self.population):
-            self._enqueue("member", slot, ind, tuple(self.order(self.training_set)), None)
+            self._enqueue("member", slot, ind, ORDERS["recency"](self.training_set), None)
 
     # ----------------------------------------------------------------- plumbing
     def _individual(self, genome: Any, parents: tuple[int, ...] = ()) -> Individual:
@@ -91,7 +104,13 @@ class DeterministicCrowding(Search):
         return ind
 
     def _enqueue(
-        self, role: str, index: int, ind: Individual, envs: tuple[int, ...], bar: float | None
+        self,
+        role: str,
+        index: int,
+        ind: Individual,
+        envs: tuple[int, ...],
+        bar: float | None,
+        orders: dict[str, tuple[int, ...]] | None = None,
     ) -> None:
         job = Job(
             job_id=self._next_job_id,
@@ -105,6 +124,7 @@ class DeterministicCrowding(Search):
             bar=np.array([[bar]]) if bar is not None else np.zeros((0, 1)),
             stoppable=bar is not None,
             kind=role,
+            orders=orders if self.account_orders and orders else {},
         )
         self._next_job_id += 1
         self._queue.append((role, index, job))
@@ -191,7 +211,11 @@ class DeterministicCrowding(Search):
         order = self.rng.permutation(len(self.population))
         self._pairs = [(int(order[i]), int(order[i + 1])) for i in range(0, len(order), 2)]
         self._children = []
-        envs = tuple(self.order(self.training_set))
+        names = ORDER_NAMES if self.account_orders else (self.order,)
+        shared = {n: ORDERS[n](self.training_set) for n in names if n in ORDERS}
+        if "population" in names:
+            values = [ind.values for ind in self.population]
+            shared["population"] = population_order(self.training_set, values)
         for a, b in self._pairs:
             pa, pb = self.population[a], self.population[b]
             ga, gb = pa.genome, pb.genome
@@ -202,10 +226,15 @@ class DeterministicCrowding(Search):
             if self.rng.random() < self.crossover_rate:
                 ga, gb = self.task.crossover(ga, gb, self.rng)
             weaker = min(pa.fitness, pb.fitness)
+            orders = dict(shared)
+            if "parent" in names:  # the weaker parent is the bar: its worst points first
+                bar_parent = pa if pa.fitness <= pb.fitness else pb
+                orders["parent"] = parent_order(self.training_set, bar_parent.values)
             for genome in (ga, gb):
                 child = self._individual(genome, (pa.genome_id, pb.genome_id))
                 self._children.append(child)
-                self._enqueue("child", len(self._children) - 1, child, envs, weaker)
+                index = len(self._children) - 1
+                self._enqueue("child", index, child, orders[self.order], weaker, orders)
 
     def _replace(self) -> None:
         for n, (a, b) in enumerate(self._pairs):
@@ -241,6 +270,7 @@ class DeterministicCrowding(Search):
             "best_error": min(errors),
             "mean_error": float(np.mean(errors)),
             "steps_by_variant": dict(self.counters.steps_by_variant),
+            "steps_by_order": dict(self.counters.steps_by_order),
         }
         self.milestones.append(entry)
         self.events.append({"type": "generation", **entry})

@@ -25,9 +25,15 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.bound import fitness
+from evo_iupg.common.core.counterfactual import FLOOR, HINDSIGHT
 from evo_iupg.common.core.dominance import STRICT, Front
 from evo_iupg.common.core.jobs import Job, Result
-from evo_iupg.common.core.ordering import EnvironmentOrder, recency_order
+from evo_iupg.common.core.ordering import (
+    ORDER_NAMES,
+    ORDERS,
+    parent_order,
+    population_order,
+)
 from evo_iupg.common.core.task import Task
 from evo_iupg.master.search import Budget, Search
 
@@ -45,6 +51,8 @@ class Member:
     values: dict[int, list[float]] = field(default_factory=dict)
     fitness: np.ndarray | None = None
     extras: dict[int, Any] = field(default_factory=dict)
+    #: the parent's per-environment values when this child was made (the ``parent`` order)
+    parent_values: dict[int, list[float]] | None = None
 
 
 class ParetoShapingGA(Search):
@@ -58,12 +66,19 @@ class ParetoShapingGA(Search):
         rng: np.random.Generator,
         population: int,
         budget: Budget,
-        order: EnvironmentOrder = recency_order,
+        order: str = "recency",
         rule: str = STRICT,
+        account_orders: bool = False,
     ) -> None:
         super().__init__(task, rng, budget)
+        if order not in ORDER_NAMES:
+            raise ValueError(f"unknown environment order {order!r}")
         self.order = order
         self.rule = rule
+        #: put every order in each job, for its exact cost (a run without stopping)
+        self.account_orders = account_orders
+        if account_orders:
+            self.counters.steps_by_order = dict.fromkeys((*ORDER_NAMES, HINDSIGHT, FLOOR), 0)
         self.thresholds = task.thresholds()
         self.all_envs = tuple(task.environments)
         self.training_set: list[int] = [int(rng.choice(self.all_envs))]
@@ -110,7 +125,29 @@ class ParetoShapingGA(Search):
         m = self.front.matrix()
         return m if m.size else np.zeros((0, len(self.task.objectives)))
 
-    def _job(self, member: Member, kind: str, envs: tuple[int, ...], stoppable: bool) -> Job:
+    def _orders(self, member: Member) -> dict[str, tuple[int, ...]]:
+        """The environment order of each kind for ``member`` now: the run's own, and, when
+        accounting for orders, all of them."""
+        names = ORDER_NAMES if self.account_orders else (self.order,)
+        out: dict[str, tuple[int, ...]] = {}
+        for name in names:
+            if name == "parent":
+                out[name] = parent_order(self.training_set, member.parent_values)
+            elif name == "population":
+                fronts = [m.values for m in self.front_members()]
+                out[name] = population_order(self.training_set, fronts)
+            else:
+                out[name] = ORDERS[name](self.training_set)
+        return out
+
+    def _job(
+        self,
+        member: Member,
+        kind: str,
+        envs: tuple[int, ...],
+        stoppable: bool,
+        orders: dict[str, tuple[int, ...]] | None = None,
+    ) -> Job:
         job = Job(
             job_id=self._next_job_id,
             genome_id=member.genome_id,
@@ -132,6 +169,7 @@ class ParetoShapingGA(Search):
             kind=kind,
             front_version=self.front_version,
             rule=self.rule,
+            orders=orders if self.account_orders and orders else {},
         )
         self._next_job_id += 1
         self.jobs[job.job_id] = job
@@ -151,10 +189,10 @@ class ParetoShapingGA(Search):
             return self._job(member, "reeval", (new_env,), stoppable=False)
         if self._reeval_outstanding:
             return None
-        order = self.order(self.training_set)
         if self._unissued_init:
             member = self.population[self._unissued_init.popleft()]
-            return self._job(member, "init", order, stoppable=True)
+            orders = self._orders(member)
+            return self._job(member, "init", orders[self.order], True, orders)
         front = self.front.sorted_keys()
         if not front:
             return None
@@ -179,12 +217,14 @@ class ParetoShapingGA(Search):
             self._record_front()
             self._event("front_shrink", base=self.base, slot=slot)
         child = self._new_member(slot, self.task.mutate(parent.genome, self.rng), parent.genome_id)
+        child.parent_values = dict(parent.values)
         self.population[slot] = child
-        return self._job(child, "child", order, stoppable=True)
+        orders = self._orders(child)
+        return self._job(child, "child", orders[self.order], True, orders)
 
     def _retry(self, old: Job) -> Job:
         member = self.population[self._slot_of_job[old.job_id]]
-        job = self._job(member, old.kind, old.envs, old.stoppable)
+        job = self._job(member, old.kind, old.envs, old.stoppable, old.orders)
         job.attempt = old.attempt + 1
         del self._slot_of_job[old.job_id]
         return job
@@ -307,6 +347,7 @@ class ParetoShapingGA(Search):
             "wall_s": self.wall_s(),
             "evaluations": self.counters.evaluations,
             "steps_by_variant": dict(self.counters.steps_by_variant),
+            "steps_by_order": dict(self.counters.steps_by_order),
         }
         self.milestones.append(entry)
         self._event("shaping", **entry)

@@ -11,7 +11,6 @@ from evo_iupg.common.core.config import read_config_file, resolve
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Stopping
-from evo_iupg.common.core.ordering import ORDERS
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
 from evo_iupg.master.crowding import DeterministicCrowding
@@ -88,18 +87,19 @@ def build(spec: RunSpec) -> tuple[Task, Search]:
     task = load_task_class(spec.task_name)(spec.config)
     rng = master_rng(spec.seed)
     budget = Budget.from_config(spec.config)
-    order = ORDERS[spec.config["order"]]
+    order = spec.config["order"]
+    account_orders = not (spec.stopping.within or spec.stopping.between)
     population = int(spec.config["population"])
     if task.algorithm == "crowding":
         if population % 2:
             raise BadInput("config key 'population': deterministic crowding needs an even size")
         if not isinstance(task, CrowdingTask):
             raise BadInput(f"task {spec.task_name}: crowding needs crossover and distance")
-        return task, DeterministicCrowding(task, rng, population, budget, order)
+        return task, DeterministicCrowding(task, rng, population, budget, order, account_orders)
     if task.algorithm != "pareto":
         raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
     rule = spec.config["dominance"]
-    return task, ParetoShapingGA(task, rng, population, budget, order, rule)
+    return task, ParetoShapingGA(task, rng, population, budget, order, rule, account_orders)
 
 
 def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[str, Any]:
@@ -116,6 +116,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "steps_simulated": c.steps_simulated,
         "steps_by_variant": dict(c.steps_by_variant),
         "envs_by_variant": dict(c.envs_by_variant),
+        "steps_by_order": dict(c.steps_by_order),
         search.milestones_key: list(search.milestones),
         "training_set": list(search.training_set),
         "front_history_sha256": search.front_history_sha256,

@@ -33,6 +33,9 @@ class Counters:
     remote_cpu_s: float = 0.0  # CPU time reported by workers in other processes
     steps_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
     envs_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
+    #: ws1bs1's cost under each environment order (runs without stopping only: the keys are
+    #: set up by the search that accounts for them)
+    steps_by_order: dict[str, int] = field(default_factory=dict)
 
     def account(self, n_envs: int, result: Result) -> None:
         """Add a result's simulated steps and the exact cost of every stopping variant."""
@@ -44,6 +47,11 @@ class Counters:
             self.steps_by_variant[name] += steps
         for name, n in envs_by_variant(n_envs, fd).items():
             self.envs_by_variant[name] += n
+        # a job not accounted per order (a re-evaluation: never stoppable) costs every order
+        # what it costs ws1bs1
+        ws1bs1 = variant_steps(n_envs, result.steps_per_env, fd)["ws1bs1"]
+        for name in self.steps_by_order:
+            self.steps_by_order[name] += result.steps_by_order.get(name, ws1bs1)
 
 
 @dataclass(frozen=True)

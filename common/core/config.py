@@ -119,8 +119,9 @@ COMMON_FIELDS: dict[str, Field] = {
     "order": Field(
         str,
         "recency",
-        help="order a candidate visits its environments: recency (newest first) or insertion",
-        check=one_of("recency", "insertion"),
+        help="order a candidate visits its environments: recency (newest first), insertion, "
+        "parent (its parent's worst first) or population (the front's worst first)",
+        check=one_of("recency", "insertion", "parent", "population"),
     ),
     "dominance": Field(
         str,

@@ -16,7 +16,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-
 from evo_iupg.common.core.bound import Objective
 from evo_iupg.common.core.dominance import STRICT
 from evo_iupg.common.core.task import Episode, Task

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 from evo_iupg.common.core.bound import (
@@ -30,6 +31,13 @@ from evo_iupg.common.core.bound import (
     bound_from_known,
     env_bound,
     env_value,
+)
+from evo_iupg.common.core.counterfactual import (
+    FLOOR,
+    HINDSIGHT,
+    RecordedTask,
+    floor_steps,
+    ws1bs1_steps,
 )
 from evo_iupg.common.core.dominance import STRICT, any_dominates
 from evo_iupg.common.core.jobs import (
@@ -40,6 +48,7 @@ from evo_iupg.common.core.jobs import (
     Stopping,
     StopRecord,
 )
+from evo_iupg.common.core.ordering import ascending_order
 from evo_iupg.common.core.rng import evaluation_rng
 from evo_iupg.common.core.task import Task
 
@@ -116,6 +125,12 @@ def evaluate(
     stopped: StopRecord | None = None
     first_dominated: tuple[int, int] | None = None
     queued = set(job.envs)
+    # counterfactual orders: every step kept (this evaluation's environments only), every
+    # fresher bar with the step it arrived at, and the live front polled to the end
+    record = bool(job.orders) and job.stoppable and not (stopping.within or stopping.between)
+    recorded: dict[int, list[tuple[float, ...]]] = {}
+    arrivals: list[tuple[int, np.ndarray]] = []
+    polls = 0
 
     def other_envs(current: int) -> tuple[list[float], list[float]]:
         # C_k and its magnitude: bounds of every training environment but the current one
@@ -150,6 +165,7 @@ def evaluate(
         done = 0
 
         done_extras = {**job.known_extras, **extras}
+        trace = recorded.setdefault(env, []) if record else None
         rng = evaluation_rng(seed, job.genome_id, env)
         episode = task.episode_in(job.genome, env, rng, job.training_set, done_extras)
         finished = False
@@ -172,11 +188,16 @@ def evaluate(
                     sums[k] += h[k]
                 if on_step is not None:
                     on_step(env, h)
+                if trace is not None:
+                    trace.append(tuple(h))
+                if bar_source is not None and (first_dominated is None or record):
+                    polls += 1
+                    fresher = bar_source()
+                    if fresher is not None:
+                        bar = _Bar(fresher, n_obj, job.rule)
+                        if record:
+                            arrivals.append((polls, bar.rows))
                 if first_dominated is None and (watched or bar.count):
-                    if bar_source is not None:
-                        fresher = bar_source()
-                        if fresher is not None:
-                            bar = _Bar(fresher, n_obj, job.rule)
                     remaining = t - done
                     u = [(const[k] + (sums[k] + remaining * hmax[k]) / t) / e for k in range(n_obj)]
                     # without the guard first: a guarded domination implies an unguarded one,
@@ -227,6 +248,11 @@ def evaluate(
             {**job.known, **values}, {**job.known_extras, **extras}, job.training_set
         )
         values = {i: v for i, v in exact.items() if i in queued or v != job.known.get(i)}
+    by_order = (
+        costs_by_order(task, job, seed, recorded, {**job.known_extras, **extras}, arrivals, values)
+        if record and stopped is None
+        else {}
+    )
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,
@@ -244,4 +270,53 @@ def evaluate(
         cpu_s=time.process_time() - cpu0,
         worker=worker,
         issuer=job.issuer,
+        steps_by_order=by_order,
     )
+
+
+_NO_STOPPING = Stopping(within=False, between=False)
+
+
+def _scheduled(arrivals: list[tuple[int, np.ndarray]]) -> BarSource:
+    """A bar source that hands out each recorded bar at the poll (step) it first arrived."""
+    pending = list(reversed(arrivals))
+    polls = 0
+
+    def poll() -> np.ndarray | None:
+        nonlocal polls
+        polls += 1
+        if pending and pending[-1][0] == polls:
+            return pending.pop()[1]
+        return None
+
+    return poll
+
+
+def costs_by_order(
+    task: Task,
+    job: Job,
+    seed: int,
+    recorded: dict[int, list[tuple[float, ...]]],
+    extras: dict,
+    arrivals: list[tuple[int, np.ndarray]],
+    values: dict[int, list[float]],
+) -> dict[str, int]:
+    """What ws1bs1 would have simulated under each of ``job.orders``, under ``hindsight`` and
+    at the ``floor``, by replaying this very loop over the recorded steps."""
+    replay_task = RecordedTask(task, recorded, extras)
+    t, n = task.steps_per_env, len(job.envs)
+
+    def cost(order: tuple[int, ...]) -> int:
+        again = replace(job, envs=tuple(order), orders={})
+        source = _scheduled(arrivals) if arrivals else None
+        result = evaluate(replay_task, again, seed, _NO_STOPPING, source)
+        return ws1bs1_steps(result.first_dominated, n, t)
+
+    costs = {name: cost(order) for name, order in job.orders.items()}
+    own = ascending_order(job.envs[::-1], {env: values[env] for env in job.envs})
+    costs[HINDSIGHT] = min([cost(own), *costs.values()])
+    bars = [job.bar, *(rows for _, rows in arrivals)]
+    costs[FLOOR] = floor_steps(
+        recorded, job.known, bars, task.hmax, t, len(job.training_set), job.rule
+    )
+    return costs

@@ -74,6 +74,8 @@ class Job:
     issuer: str = ""
     #: the run's dominance rule ("strict" or "pareto", see :mod:`~.dominance`)
     rule: str = "strict"
+    #: orders whose exact cost to account for (a run without stopping): name -> order of envs
+    orders: dict[str, tuple[int, ...]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,8 @@ class Result:
     cpu_s: float = 0.0
     worker: str = "local"
     issuer: str = ""
+    #: what ws1bs1 would have simulated under each of the job's orders, plus hindsight and floor
+    steps_by_order: dict[str, int] = field(default_factory=dict)
 
     @property
     def steps_simulated(self) -> int:

@@ -124,6 +124,20 @@ class Task(ABC):
         """Exact per-environment values once every training environment is simulated."""
         return values
 
+    def replay_contributions(
+        self,
+        env_id: int,
+        steps: Sequence[Sequence[float]],
+        extra: Any,
+        training_set: Sequence[int],
+        done: Mapping[int, Any],
+    ) -> Sequence[Sequence[float]]:
+        """The per-step contributions a recorded episode (its ``steps`` and returned ``extra``)
+        yields when other environments (``done``) ran before it: the counterfactual accounting
+        of other orders replays them. Only tasks that couple environments differ from the
+        recorded steps."""
+        return steps
+
     def render_frame(self, width: int, height: int) -> np.ndarray:
         """An RGB image (height x width x 3, uint8) of the current simulation state.
 

@@ -278,6 +278,34 @@ class ArmTask(SimulatedTask):
         same = np.array([shape_of(n) == shape_of(env_id) for n in earlier], dtype=bool)
         return self._run(robot, obj, layout, genome, rng, traces, same, len(training_set))
 
+    def replay_contributions(
+        self,
+        env_id: int,
+        steps: Sequence[Sequence[float]],
+        extra: Any,
+        training_set: Sequence[int],
+        done: Mapping[int, Any],
+    ) -> Sequence[Sequence[float]]:
+        """A's per-step value depends on which environments ran before: recompute it from the
+        recorded hidden trace against those of ``done``, exactly as :meth:`episode_in` does."""
+        if 1 not in self.selected:
+            return steps
+        a = self.selected.index(1)
+        hidden = np.asarray(extra["hidden"], dtype=np.float64)
+        earlier = [n for n in done if n != env_id and n in training_set]
+        traces = (
+            np.stack([np.asarray(done[n]["hidden"], dtype=np.float64) for n in earlier])
+            if earlier
+            else np.zeros((0, self.steps_per_env, N_HIDDEN))
+        )
+        same = np.array([shape_of(n) == shape_of(env_id) for n in earlier], dtype=bool)
+        out = []
+        for j, h in enumerate(steps):
+            row = list(h)
+            row[a] = categorisation_step(hidden[j], traces[:, j, :], same, len(training_set))
+            out.append(tuple(row))
+        return out
+
     def _run(
         self,
         robot: int,

@@ -93,6 +93,7 @@ def job_to_wire(job: Job, genome: Any) -> dict[str, Any]:
         "front_version": job.front_version,
         "issuer": job.issuer,
         "rule": job.rule,
+        "orders": {name: list(order) for name, order in job.orders.items()},
     }
 
 
@@ -115,6 +116,7 @@ def job_from_wire(body: dict[str, Any], decode_genome: Any) -> Job:
             front_version=int(body["front_version"]),
             issuer=str(body["issuer"]),
             rule=check_rule(str(body["rule"])),
+            orders={str(k): tuple(int(e) for e in v) for k, v in body["orders"].items()},
         )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise WireError(f"malformed job ({type(exc).__name__}: {exc})") from None
@@ -141,6 +143,7 @@ def result_to_wire(result: Result) -> dict[str, Any]:
         "cpu_s": result.cpu_s,
         "worker": result.worker,
         "issuer": result.issuer,
+        "steps_by_order": {str(k): int(v) for k, v in result.steps_by_order.items()},
     }
 
 
@@ -172,6 +175,7 @@ def result_from_wire(body: dict[str, Any]) -> Result:
             cpu_s=float(body["cpu_s"]),
             worker=str(body["worker"]),
             issuer=str(body["issuer"]),
+            steps_by_order={str(k): int(v) for k, v in body["steps_by_order"].items()},
         )
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None
