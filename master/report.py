@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.errors import BadInput
+from evo_iupg.master.pruners import children_from_events, format_pruner_table, pruner_table
 from evo_iupg.master.rundir import CONFIG, EVENTS, SUMMARY, read_json
 
 Event = dict[str, Any]
@@ -344,10 +345,35 @@ def summary_text(run: RunData) -> str:
             variants = partial[-1]["steps_by_variant"]
             note = f" (as of evaluation {partial[-1].get('evaluations', '?')})"
     lines += _variant_lines(variants, steps, note)
+    lines += order_lines(s.get("steps_by_order") or {}, int((variants or {}).get("ws0bs0", 0)))
+    if s.get("stopping") == "none" and is_pareto(run.events):
+        t = int(run.spec.get("config", {}).get("steps_per_env", 0))
+        children = children_from_events(run.events, t) if t else []
+        if children:
+            lines.append("unsafe pruners on this run's traces (steps saved against no stopping):")
+            lines += ["  " + row for row in format_pruner_table(pruner_table(children))]
     lines += _conquered_lines(conquered)
     lines.append(f"front_history_sha256: {s.get('front_history_sha256', 'not available')}")
     lines.append(f"malformed event lines skipped: {run.malformed_lines}")
     return "\n".join(lines) + "\n"
+
+
+def order_lines(by_order: dict[str, int], full: int) -> list[str]:
+    """Steps ws1bs1 would have simulated under each environment order, and the efficiency of
+    the run's default (recency) against hindsight and the floor."""
+    if not by_order:
+        return []
+    lines = ["steps by environment order (ws1bs1, exact counterfactuals):"]
+    for name, steps in by_order.items():
+        saved = f", saved {100.0 * (1 - steps / full):.1f}%" if full else ""
+        lines.append(f"  {name}: {steps} steps{saved}")
+    recency, hindsight, floor = (by_order.get(k) for k in ("recency", "hindsight", "floor"))
+    if recency and hindsight and floor:
+        lines.append(
+            f"  efficiency: recency / hindsight = {recency / hindsight:.3f}, "
+            f"recency / floor = {recency / floor:.3f}"
+        )
+    return lines
 
 
 # ---------------------------------------------------------------------- figures

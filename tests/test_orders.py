@@ -97,3 +97,18 @@ def test_hindsight_is_no_worse_than_any_order_and_the_floor_no_worse_than_hindsi
     for name, order in orders.items():
         again = Job(1, 1, None, 0, 0, order, envs, bar=bar, rule=rule)
         assert evaluate(task, again, 0, Stopping.parse("both")).steps_simulated == costs[name]
+
+
+def test_the_report_prints_orders_efficiency_and_the_pruner_table(tmp_path):
+    from evo_iupg.master.report import write_report
+
+    run(tmp_path, "quadruped", {}, "none", "none")
+    write_report(tmp_path / "none", tmp_path / "r")
+    text = (tmp_path / "r" / "summary.txt").read_text()
+    summary = json.loads((tmp_path / "none" / "summary.json").read_text())
+    for name, steps in summary["steps_by_order"].items():
+        assert f"  {name}: {steps} steps" in text
+    assert "recency / hindsight = " in text and "recency / floor = " in text
+    safe = next(line for line in text.splitlines() if "| safe (ws1bs1) |" in line)
+    assert safe.rstrip().endswith("| 0 |")  # the safe rule convicts no innocent
+    assert "| median |" in text and "| halving |" in text

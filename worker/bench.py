@@ -72,6 +72,34 @@ def evaluator_steps_per_s(task: Task, episodes: int, front_size: int = 20) -> tu
     return total / elapsed, total / in_physics
 
 
+def order_accounting_overhead(task: Task, episodes: int, front_size: int = 20) -> float:
+    """Extra evaluator time of a run without stopping for the exact cost of every order
+    (four orders replayed, hindsight, floor), as a fraction of the evaluation itself."""
+    from evo_iupg.common.core.evaluator import evaluate
+    from evo_iupg.common.core.ordering import ORDER_NAMES
+
+    rng = master_rng(2)
+    n_obj = len(task.objectives)
+    bar = rng.uniform(0.0, 0.3, size=(front_size, n_obj))
+    envs = (2, 1, 0)
+    orders = {name: envs[i:] + envs[:i] for i, name in enumerate((*ORDER_NAMES, "x")[:4])}
+    plain = accounted = 0.0
+    none = Stopping.parse("none")
+    evaluate(task, Job(0, 10**6, task.random_genome(rng), 0, 0, envs, (0, 1, 2)), 0, none)  # warm
+    for i in range(episodes):
+        genome = task.random_genome(rng)
+        for with_orders in (i % 2 == 0, i % 2 == 1):  # alternate which goes first
+            job = Job(i, i, genome, 0, 0, envs, (0, 1, 2), bar=bar)
+            if with_orders:
+                job.orders = orders
+            wall = evaluate(task, job, 0, none).wall_s
+            if with_orders:
+                accounted += wall
+            else:
+                plain += wall
+    return accounted / plain - 1.0
+
+
 def bench(task: Task, episodes: int = 10) -> dict[str, float]:
     """``cost_ratio``: evaluator against bare stepping with fixed targets (the issue's
     definition); ``overhead_ratio``: against the physics of the same motion inside it."""
@@ -88,4 +116,5 @@ def bench(task: Task, episodes: int = 10) -> dict[str, float]:
         "cost_ratio": r / f,
         "same_motion_physics_steps_per_s": m,
         "overhead_ratio": m / f,
+        "order_accounting_overhead": order_accounting_overhead(task, max(4, episodes // 2)),
     }
