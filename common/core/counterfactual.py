@@ -1,8 +1,9 @@
 """What other environment orders would have cost: exact counterfactuals from one full evaluation.
 
 An evaluation simulated to the end (a run with ``--stopping none``) knows every step of every
-environment. Re-running the evaluator's own loop over those recorded steps in another order —
-the same bound, the same guard, the same bar as it arrived step by step — gives the exact step
+environment. Recomputing the evaluator's own bound over those recorded steps in another order —
+the same float operations, the same guard, the same bar as it arrived step by step — gives the
+exact step
 at which the bound would first have been dominated in that order, so the cost ws1bs1 would have
 had. ``hindsight`` is the best order knowable only afterwards (the candidate's own environments
 by ascending value, or any of the measured orders where that one is worse); ``floor`` is a
@@ -16,62 +17,103 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from evo_iupg.common.core.bound import Objective
-from evo_iupg.common.core.dominance import STRICT
-from evo_iupg.common.core.task import Episode, Task
+from evo_iupg.common.core.bound import accumulation_guard
+from evo_iupg.common.core.dominance import STRICT, any_dominates, dominates
+from evo_iupg.common.core.jobs import Job
+from evo_iupg.common.core.task import Task
 
 HINDSIGHT = "hindsight"
 FLOOR = "floor"
 
 
-class RecordedTask(Task):
-    """The task's recorded episodes, replayed step by step in any order (no simulation)."""
+def first_dominated_in_order(
+    task: Task,
+    job: Job,
+    order: Sequence[int],
+    recorded: Mapping[int, Sequence[Sequence[float]]],
+    extras: Mapping[int, Any],
+    arrivals: Sequence[tuple[int, np.ndarray]],
+) -> tuple[int, int] | None:
+    """Where the evaluator's bound would first have been dominated had ``job`` visited its
+    environments in ``order``: the evaluator's own float operations, vectorised.
 
-    name = "recorded"
-
-    def __init__(
-        self,
-        task: Task,
-        steps: Mapping[int, Sequence[Sequence[float]]],
-        extras: Mapping[int, Any],
-    ) -> None:
-        super().__init__(task.config)
-        self.task = task
-        self.steps = steps
-        self.extras = extras
-
-    @property
-    def objectives(self) -> tuple[Objective, ...]:
-        return self.task.objectives
-
-    @property
-    def environments(self) -> tuple[int, ...]:
-        return self.task.environments
-
-    def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
-        raise NotImplementedError  # only episode_in is ever used
-
-    def episode_in(
-        self,
-        genome: Any,
-        env_id: int,
-        rng: np.random.Generator,
-        training_set: Sequence[int],
-        done: Mapping[int, Any],
-    ) -> Episode:
-        steps = self.task.replay_contributions(
-            env_id, self.steps[env_id], self.extras.get(env_id), training_set, done
+    At step ``j`` of the environment at position ``p`` the hot loop's bound is
+    ``(C_pk + (S_pjk + (t - j) Hmax_k) / t) / e``: ``S`` a running sum (``cumsum`` adds in the
+    same sequence, so every float is the one the loop computes) and ``C_p`` the other
+    environments' rows summed in training-set order (``add.accumulate`` is sequential too; the
+    current environment adds an exact 0.0). Then the quick reject, the unguarded test, and the
+    guard at the candidate steps only, as in :mod:`.evaluator`. The bar in force at the ``g``-th
+    step overall is the newest that had arrived by then.
+    """
+    hmax = np.array([float(h) for h in task.hmax])
+    abs_hmax = np.abs(hmax)
+    n_obj, t, e = len(hmax), task.steps_per_env, len(job.training_set)
+    n = len(order)
+    ops = t + e + 6
+    # every environment's contributions in this order's context (coupled objectives differ)
+    done_extras = dict(job.known_extras)
+    h = np.empty((n, t, n_obj))
+    for p, env in enumerate(order):
+        steps = task.replay_contributions(
+            env, recorded[env], extras.get(env), job.training_set, done_extras
         )
-        yield from steps
-        return self.extras.get(env_id)
-
-    def finish_values(
-        self,
-        values: dict[int, list[float]],
-        extras: Mapping[int, Any],
-        training_set: Sequence[int],
-    ) -> dict[int, list[float]]:
-        return values  # only where the bound is first dominated matters here
+        h[p] = np.asarray(steps, dtype=np.float64).reshape(t, n_obj)
+        if env in extras:
+            done_extras[env] = extras[env]
+    sums = np.cumsum(h, axis=1)  # (n, t, K)
+    finished = sums[:, -1, :] / t  # env_value of each environment, by position
+    # rows[p, i]: what training environment i contributes to C while position p runs
+    position = {env: p for p, env in enumerate(order)}
+    rows = np.empty((n, e, n_obj))
+    sizes = np.empty((n, e, n_obj))
+    for i, env in enumerate(job.training_set):
+        if env in job.known:
+            rows[:, i] = np.asarray(job.known[env], dtype=np.float64)
+        else:
+            q = position[env]
+            rows[:, i] = hmax
+            rows[q + 1 :, i] = finished[q]
+            rows[q, i] = 0.0
+    sizes = np.abs(rows)
+    for i, env in enumerate(job.training_set):
+        if env not in job.known:
+            sizes[position[env], i] = 0.0
+    const = np.add.accumulate(rows, axis=1)[:, -1, :]  # (n, K), sequential as the loop adds
+    const_size = np.add.accumulate(sizes, axis=1)[:, -1, :]
+    remaining = (t - np.arange(1, t + 1))[None, :, None]
+    u = (const[:, None, :] + (sums + remaining * hmax) / t) / e  # (n, t, K)
+    flat = u.reshape(n * t, n_obj)
+    # the bar in force at each step overall (1-based global step g = p t + j + 1)
+    versions = [(0, np.asarray(job.bar, dtype=np.float64).reshape(-1, n_obj))]
+    versions += [(g, np.asarray(r, dtype=np.float64).reshape(-1, n_obj)) for g, r in arrivals]
+    g = np.arange(1, n * t + 1)
+    starts = np.array([start for start, _ in versions])
+    which = np.searchsorted(starts, g, side="right") - 1
+    candidates = np.zeros(n * t, dtype=bool)
+    for v, (_, bar) in enumerate(versions):
+        at = which == v
+        if not bar.shape[0] or not at.any():
+            continue
+        col_max = bar.max(axis=0)
+        may = (
+            np.all(flat < col_max, axis=1)
+            if job.rule == STRICT
+            else np.all(flat <= col_max, axis=1)
+        )
+        unguarded = dominates(bar[None, :, :], flat[:, None, :], job.rule).any(axis=1)
+        candidates |= at & may & unguarded
+    for index in np.flatnonzero(candidates):
+        p, j = divmod(int(index), t)
+        size = (const_size[p] + (np.abs(sums[p, j]) + (t - j - 1) * abs_hmax) / t) / e
+        guarded = np.array(
+            [
+                float(x) + accumulation_guard(float(m), ops)
+                for x, m in zip(u[p, j], size, strict=True)
+            ]
+        )
+        if any_dominates(versions[which[index]][1], guarded, job.rule):
+            return p, j + 1
+    return None
 
 
 def ws1bs1_steps(first_dominated: tuple[int, int] | None, n_envs: int, t: int) -> int:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 
 import numpy as np
 from evo_iupg.common.core.bound import (
@@ -35,7 +34,7 @@ from evo_iupg.common.core.bound import (
 from evo_iupg.common.core.counterfactual import (
     FLOOR,
     HINDSIGHT,
-    RecordedTask,
+    first_dominated_in_order,
     floor_steps,
     ws1bs1_steps,
 )
@@ -249,7 +248,7 @@ def evaluate(
         )
         values = {i: v for i, v in exact.items() if i in queued or v != job.known.get(i)}
     by_order = (
-        costs_by_order(task, job, seed, recorded, {**job.known_extras, **extras}, arrivals, values)
+        costs_by_order(task, job, recorded, {**job.known_extras, **extras}, arrivals, values)
         if record and stopped is None
         else {}
     )
@@ -274,43 +273,21 @@ def evaluate(
     )
 
 
-_NO_STOPPING = Stopping(within=False, between=False)
-
-
-def _scheduled(arrivals: list[tuple[int, np.ndarray]]) -> BarSource:
-    """A bar source that hands out each recorded bar at the poll (step) it first arrived."""
-    pending = list(reversed(arrivals))
-    polls = 0
-
-    def poll() -> np.ndarray | None:
-        nonlocal polls
-        polls += 1
-        if pending and pending[-1][0] == polls:
-            return pending.pop()[1]
-        return None
-
-    return poll
-
-
 def costs_by_order(
     task: Task,
     job: Job,
-    seed: int,
     recorded: dict[int, list[tuple[float, ...]]],
     extras: dict,
     arrivals: list[tuple[int, np.ndarray]],
     values: dict[int, list[float]],
 ) -> dict[str, int]:
     """What ws1bs1 would have simulated under each of ``job.orders``, under ``hindsight`` and
-    at the ``floor``, by replaying this very loop over the recorded steps."""
-    replay_task = RecordedTask(task, recorded, extras)
+    at the ``floor`` (:mod:`evo_iupg.common.core.counterfactual`)."""
     t, n = task.steps_per_env, len(job.envs)
 
     def cost(order: tuple[int, ...]) -> int:
-        again = replace(job, envs=tuple(order), orders={})
-        source = _scheduled(arrivals) if arrivals else None
-        result = evaluate(replay_task, again, seed, _NO_STOPPING, source)
-        return ws1bs1_steps(result.first_dominated, n, t)
+        where = first_dominated_in_order(task, job, order, recorded, extras, arrivals)
+        return ws1bs1_steps(where, n, t)
 
     costs = {name: cost(order) for name, order in job.orders.items()}
     own = ascending_order(job.envs[::-1], {env: values[env] for env in job.envs})
