@@ -51,33 +51,38 @@ def first_dominated_in_order(
     n = len(order)
     ops = t + e + 6
     # every environment's contributions in this order's context (coupled objectives differ)
-    done_extras = dict(job.known_extras)
-    h = np.empty((n, t, n_obj))
-    for p, env in enumerate(order):
-        steps = task.replay_contributions(
-            env, recorded[env], extras.get(env), job.training_set, done_extras
-        )
-        h[p] = np.asarray(steps, dtype=np.float64).reshape(t, n_obj)
-        if env in extras:
-            done_extras[env] = extras[env]
+    if task.couples_environments:
+        done_extras = dict(job.known_extras)
+        h = np.empty((n, t, n_obj))
+        for p, env in enumerate(order):
+            steps = task.replay_contributions(
+                env, recorded[env], extras.get(env), job.training_set, done_extras
+            )
+            h[p] = np.asarray(steps, dtype=np.float64).reshape(t, n_obj)
+            if env in extras:
+                done_extras[env] = extras[env]
+    else:
+        h = np.stack([_as_steps(recorded, env, t, n_obj) for env in order])
     sums = np.cumsum(h, axis=1)  # (n, t, K)
     finished = sums[:, -1, :] / t  # env_value of each environment, by position
-    # rows[p, i]: what training environment i contributes to C while position p runs
+    # rows[p, i]: what training environment i contributes to C while position p runs: its
+    # known value, its value once finished before p, Hmax while still to come, 0.0 (exact)
+    # while it runs itself
     position = {env: p for p, env in enumerate(order)}
-    rows = np.empty((n, e, n_obj))
-    sizes = np.empty((n, e, n_obj))
-    for i, env in enumerate(job.training_set):
-        if env in job.known:
-            rows[:, i] = np.asarray(job.known[env], dtype=np.float64)
-        else:
-            q = position[env]
-            rows[:, i] = hmax
-            rows[q + 1 :, i] = finished[q]
-            rows[q, i] = 0.0
+    simulated = np.array([env not in job.known for env in job.training_set])
+    pos = np.array([position.get(env, -1) for env in job.training_set])
+    known = np.array(
+        [job.known.get(env, hmax) for env in job.training_set], dtype=np.float64
+    ).reshape(e, n_obj)
+    running = np.arange(n)[:, None]
+    before = simulated[None, :] & (pos[None, :] < running)  # (n, e)
+    current = simulated[None, :] & (pos[None, :] == running)
+    later = simulated[None, :] & (pos[None, :] > running)
+    done_rows = finished[np.clip(pos, 0, None)][None, :, :]  # (1, e, K) by training env
+    rows = np.where(before[:, :, None], done_rows, known[None, :, :])
+    rows = np.where(later[:, :, None], hmax, rows)
+    rows = np.where(current[:, :, None], 0.0, rows)
     sizes = np.abs(rows)
-    for i, env in enumerate(job.training_set):
-        if env not in job.known:
-            sizes[position[env], i] = 0.0
     const = np.add.accumulate(rows, axis=1)[:, -1, :]  # (n, K), sequential as the loop adds
     const_size = np.add.accumulate(sizes, axis=1)[:, -1, :]
     remaining = (t - np.arange(1, t + 1))[None, :, None]
@@ -114,6 +119,12 @@ def first_dominated_in_order(
         if any_dominates(versions[which[index]][1], guarded, job.rule):
             return p, j + 1
     return None
+
+
+def _as_steps(
+    recorded: Mapping[int, Sequence[Sequence[float]]], env: int, t: int, n_obj: int
+) -> np.ndarray:
+    return np.asarray(recorded[env], dtype=np.float64).reshape(t, n_obj)
 
 
 def ws1bs1_steps(first_dominated: tuple[int, int] | None, n_envs: int, t: int) -> int:

@@ -15,9 +15,8 @@ Ties keep recency order, so every order is a pure, deterministic function of its
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
-
-import numpy as np
 
 EnvironmentOrder = Callable[[Sequence[int]], tuple[int, ...]]
 Values = Mapping[int, Sequence[float]]
@@ -48,7 +47,7 @@ def ascending_order(training_set: Sequence[int], values: Values) -> tuple[int, .
     recent = recency_order(training_set)
     unseen = tuple(env for env in recent if env not in values)
     seen = [env for env in recent if env in values]
-    seen.sort(key=lambda env: float(np.sum(values[env])))
+    seen.sort(key=lambda env: math.fsum(values[env]))
     return unseen + tuple(seen)
 
 
@@ -65,7 +64,7 @@ def population_order(
     """By the front's mean per-environment value (summed over objectives), ascending."""
     means: dict[int, float] = {}
     for env in training_set:
-        seen = [float(np.sum(v[env])) for v in front_values if env in v]
+        seen = [math.fsum(v[env]) for v in front_values if env in v]
         if seen:
-            means[env] = float(np.mean(seen))
+            means[env] = math.fsum(seen) / len(seen)
     return ascending_order(training_set, {env: [m] for env, m in means.items()})
