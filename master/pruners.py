@@ -19,11 +19,12 @@ ws1bs1 counterfactual); it convicts no innocent by construction, and the count s
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from evo_iupg.common.core.accounting import variant_steps
 
 #: earlier children a pruner needs at a checkpoint before it acts
 MIN_HISTORY = 5
@@ -69,7 +70,8 @@ def children_from_events(events: Iterable[dict[str, Any]], steps_per_env: int) -
         if len(values) != len(envs) or e.get("stopped_env") is not None:
             continue  # not simulated in full: not a run without stopping
         fd = e.get("first_dominated")
-        safe = len(envs) * steps_per_env if fd is None else fd[0] * steps_per_env + fd[1]
+        where = None if fd is None else (int(fd[0]), int(fd[1]))
+        safe = variant_steps(len(envs), steps_per_env, where)["ws1bs1"]
         out.append(
             Child(
                 epoch=int(e["epoch"]),
@@ -112,7 +114,12 @@ def _halving_stop(p: int, mean: np.ndarray, earlier: list[np.ndarray]) -> bool:
     return float(np.sum(mean)) < float(np.quantile(scores, 0.5))
 
 
-def _replay(name, children, history, stops) -> PrunerOutcome:
+def _replay(
+    name: str,
+    children: Sequence[Child],
+    history: dict[tuple[int, int], list[np.ndarray]],
+    stops: Callable[[int, np.ndarray, list[np.ndarray]], bool],
+) -> PrunerOutcome:
     stopped = innocents = pruned = full = 0
     for child in children:
         means = running_means(child.values)

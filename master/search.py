@@ -84,16 +84,6 @@ class Budget:
             return "budget.cpu_s"
         return ""
 
-    def fraction_used(self, counters: Counters, wall_s: float, cpu_s: float) -> float:
-        """How much of the binding (most used) limit is spent, in [0, 1]; 0 without limits."""
-        used = [
-            counters.evaluations / self.evaluations if self.evaluations else 0.0,
-            counters.steps_simulated / self.steps if self.steps else 0.0,
-            wall_s / self.wall_s if self.wall_s else 0.0,
-            cpu_s / self.cpu_s if self.cpu_s else 0.0,
-        ]
-        return min(1.0, max(used))
-
 
 class HistoryHash:
     """A running SHA-256 over the search history, chained per record so it can be pickled
@@ -197,9 +187,6 @@ class Search(ABC):
         if reason:
             self.done, self.stop_reason = True, reason
             self._event("budget", reason=reason)
-
-    def budget_used(self) -> float:
-        return self.budget.fraction_used(self.counters, self.wall_s(), self.cpu_s())
 
     # ------------------------------------------------------------------ clocks, pickling
     def _start_clocks(self) -> None:

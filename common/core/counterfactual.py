@@ -62,7 +62,7 @@ def first_dominated_in_order(
             if env in extras:
                 done_extras[env] = extras[env]
     else:
-        h = np.stack([_as_steps(recorded, env, t, n_obj) for env in order])
+        h = np.asarray([recorded[env] for env in order], dtype=np.float64).reshape(n, t, n_obj)
     sums = np.cumsum(h, axis=1)  # (n, t, K)
     finished = sums[:, -1, :] / t  # env_value of each environment, by position
     # rows[p, i]: what training environment i contributes to C while position p runs: its
@@ -119,19 +119,6 @@ def first_dominated_in_order(
         if any_dominates(versions[which[index]][1], guarded, job.rule):
             return p, j + 1
     return None
-
-
-def _as_steps(
-    recorded: Mapping[int, Sequence[Sequence[float]]], env: int, t: int, n_obj: int
-) -> np.ndarray:
-    return np.asarray(recorded[env], dtype=np.float64).reshape(t, n_obj)
-
-
-def ws1bs1_steps(first_dominated: tuple[int, int] | None, n_envs: int, t: int) -> int:
-    if first_dominated is None:
-        return n_envs * t
-    position, step = first_dominated
-    return position * t + step
 
 
 def floor_steps(

@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from evo_iupg.common.core.accounting import variant_steps
 from evo_iupg.common.core.bound import (
     accumulation_guard,
     bound_from_known,
@@ -36,7 +37,6 @@ from evo_iupg.common.core.counterfactual import (
     HINDSIGHT,
     first_dominated_in_order,
     floor_steps,
-    ws1bs1_steps,
 )
 from evo_iupg.common.core.dominance import STRICT, any_dominates
 from evo_iupg.common.core.jobs import (
@@ -287,11 +287,12 @@ def costs_by_order(
 
     def cost(order: tuple[int, ...]) -> int:
         where = first_dominated_in_order(task, job, order, recorded, extras, arrivals)
-        return ws1bs1_steps(where, n, t)
+        return variant_steps(n, t, where)["ws1bs1"]
 
     costs = {name: cost(order) for name, order in job.orders.items()}
     own = ascending_order(job.envs[::-1], {env: values[env] for env in job.envs})
-    costs[HINDSIGHT] = min([cost(own), *costs.values()])
+    known = [costs[name] for name, order in job.orders.items() if order == own]
+    costs[HINDSIGHT] = min([*(known or [cost(own)]), *costs.values()])
     bars = [job.bar, *(rows for _, rows in arrivals)]
     costs[FLOOR] = floor_steps(
         recorded, job.known, bars, task.hmax, t, len(job.training_set), job.rule

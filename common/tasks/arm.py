@@ -269,6 +269,14 @@ class ArmTask(SimulatedTask):
         :meth:`finish_values` then gives each environment its own exact A.
         """
         robot, obj, layout = self.build(env_id, self.visual, genome)
+        traces, same = self._done_before(env_id, training_set, done)
+        return self._run(robot, obj, layout, genome, rng, traces, same, len(training_set))
+
+    def _done_before(
+        self, env_id: int, training_set: Sequence[int], done: Mapping[int, Any]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Hidden traces (m, t, 3) of the training environments simulated before ``env_id``
+        and whether each holds an object of its shape: what A's per-step value is taken on."""
         earlier = [n for n in done if n != env_id and n in training_set]
         traces = (
             np.stack([np.asarray(done[n]["hidden"], dtype=np.float64) for n in earlier])
@@ -276,7 +284,7 @@ class ArmTask(SimulatedTask):
             else np.zeros((0, self.steps_per_env, N_HIDDEN))
         )
         same = np.array([shape_of(n) == shape_of(env_id) for n in earlier], dtype=bool)
-        return self._run(robot, obj, layout, genome, rng, traces, same, len(training_set))
+        return traces, same
 
     def replay_contributions(
         self,
@@ -292,13 +300,7 @@ class ArmTask(SimulatedTask):
             return steps
         a = self.selected.index(1)
         hidden = np.asarray(extra["hidden"], dtype=np.float64)
-        earlier = [n for n in done if n != env_id and n in training_set]
-        traces = (
-            np.stack([np.asarray(done[n]["hidden"], dtype=np.float64) for n in earlier])
-            if earlier
-            else np.zeros((0, self.steps_per_env, N_HIDDEN))
-        )
-        same = np.array([shape_of(n) == shape_of(env_id) for n in earlier], dtype=bool)
+        traces, same = self._done_before(env_id, training_set, done)
         out = []
         for j, h in enumerate(steps):
             row = list(h)
