@@ -158,12 +158,13 @@ def run_serial(
 ) -> dict[str, Any]:
     """Master and evaluator in one process, synchronous: the deterministic mode. Checkpoints
     every ``checkpoint_s``; with ``resume`` it continues the run in ``out`` from its last one."""
-    rundir = RunDir(out, resume=resume)
     if resume:
+        rundir = RunDir(out, resume=resume)
         task, search = restore_search(spec, read_checkpoint(out), rundir)
         search.events.append({"type": "resume", "evaluations": search.counters.evaluations})
     else:
-        task, search = build(spec)
+        task, search = build(spec)  # bad config fails here, before the run directory exists
+        rundir = RunDir(out, resume=resume)
         rundir.write_config(spec.to_json())
     every = float(spec.config["checkpoint_s"])
     next_checkpoint = time.monotonic() + every

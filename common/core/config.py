@@ -22,7 +22,7 @@ from evo_iupg.common.core.errors import BadInput
 class Field:
     """One configuration key: its type, default, and admissible range."""
 
-    kind: type | str  # int, float, str, bool, or "floats" (comma list), "bits"
+    kind: type | str  # int, float, str, bool, "floats"/"ints" (comma lists), "bits", "tables"
     default: Any
     lo: float | None = None
     hi: float | None = None
@@ -67,6 +67,24 @@ class Field:
                 if not values or not all(math.isfinite(v) for v in values):
                     raise ValueError(raw)
                 return values
+            if self.kind == "ints":
+                items = raw if isinstance(raw, list | tuple) else str(raw).split(",")
+                if any(
+                    isinstance(x, bool) or (isinstance(x, float) and not x.is_integer())
+                    for x in items
+                ):
+                    raise ValueError(raw)
+                ints = [
+                    int(x) if isinstance(x, int | float) else int(str(x).strip()) for x in items
+                ]
+                if not ints:
+                    raise ValueError(raw)
+                return ints
+            if self.kind == "tables":  # a list of key -> value tables (TOML) or its JSON text
+                tables = json.loads(raw) if isinstance(raw, str) else raw
+                if not isinstance(tables, list) or not all(isinstance(t, Mapping) for t in tables):
+                    raise ValueError(raw)
+                return [dict(t) for t in tables]
             if self.kind == "bits":
                 text = str(raw).strip()
                 if not text or any(c not in "01" for c in text):

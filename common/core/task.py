@@ -148,6 +148,11 @@ class Task(ABC):
 
     visual: bool = False
 
+    def own_checks(self) -> list[str]:
+        """Problems found by checks a task brings beyond the core's contract (e.g. its
+        simulator's own checker); ``evo check`` adds them to its report. None by default."""
+        return []
+
     def close(self) -> None:  # noqa: B027 - optional hook, most tasks hold nothing
         """Release simulator resources."""
 

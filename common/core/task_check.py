@@ -48,6 +48,7 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
                 problems.append("mutate must return a new genome, not modify its argument")
             for env in picks:
                 problems += _check_episode(task, genome, env, seed, g, rng, envs, hmax, k)
+        problems += task.own_checks()
     finally:
         task.close()
     return list(dict.fromkeys(problems))  # each problem once, in the order found

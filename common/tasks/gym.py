@@ -1,0 +1,363 @@
+"""Any Gymnasium or MO-Gymnasium environment as a task with safe early stopping.
+
+The training set is a list of environment instances: by default ``environments`` reset seeds
+0, 1, ...; or explicit reset seeds (``env_seeds``); or one ``gymnasium.make`` keyword table per
+instance (``env_kwargs``, e.g. different goal positions), each reset with its own seed.
+
+Objectives are the reward vector (a scalar reward is one objective), clipped into declared
+bounds and normalised per step into [0, 1]: ``h_k = clip((r_k - lo_k) / (hi_k - lo_k), 0, 1)``.
+The bounds come from the environment's ``reward_space`` where it is finite, else from
+``reward_bounds`` (required then). Clipping makes ``h_k <= 1 = Hmax`` hold by construction, so
+the bound of the core is safe for any environment; the objective is the clipped, normalised
+reward, not the raw return.
+
+Episodes have the fixed horizon ``steps_per_env`` (the environment is made with that time
+limit). An episode that terminates earlier yields its remaining steps at a constant value
+without stepping the environment: the lower bound 0 (``after_termination = lower``, for
+environments whose termination is a failure, as CartPole's) or the upper bound 1 (``upper``,
+for environments whose termination is reaching the goal, as mountain car's). Those remaining
+steps count as steps of the episode's horizon but cost no environment step.
+
+Policies map observations (Box: finite dimensions scaled to [-1, 1], unbounded ones through
+tanh; Discrete: one-hot) to actions (Box: outputs in [0, 1] scaled to the action range;
+Discrete: the most active output) with a CTRNN like the robots' (``policy = ctrnn``) or a
+sigmoid linear map (``linear``); both are flat genomes mutated as in the paper (III-E).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from evo_iupg.common.core.bound import Objective
+from evo_iupg.common.core.config import Field, one_of
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.genome import BoxSpace, GeneBlock
+from evo_iupg.common.core.task import Episode, Task
+from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
+
+EXTRA_HINT = "pip install -e '.[gym]' (gymnasium and mo-gymnasium)"
+LINEAR_RANGE = (-8.0, 8.0)
+
+
+def import_gymnasium() -> Any:
+    """gymnasium, with MO-Gymnasium's environments registered when it is installed."""
+    try:
+        gym = importlib.import_module("gymnasium")
+    except ImportError as exc:
+        raise BadInput(f"task gym needs the optional extra: {EXTRA_HINT} ({exc})") from None
+    # gymnasium's advice (float32 casts, unbounded spaces, vector rewards) is not the run's
+    # business; errors still show
+    gym.logger.min_level = gym.logger.ERROR
+    with contextlib.suppress(ImportError):
+        importlib.import_module("mo_gymnasium")  # registers the mo-* ids
+    return gym
+
+
+def make_env(gym: Any, env_id: str, kwargs: Mapping[str, Any], steps: int, **extra: Any) -> Any:
+    """``gymnasium.make`` with the run's horizon; BadInput names an unknown or broken id."""
+    if ":" in env_id and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # module:Env-v0 from the current directory, as for tasks
+    if env_id.startswith("mo-") and "mo_gymnasium" not in sys.modules:
+        raise BadInput(f"env_id {env_id!r} is an MO-Gymnasium environment: {EXTRA_HINT}")
+    try:
+        return gym.make(
+            env_id, max_episode_steps=steps, disable_env_checker=True, **dict(kwargs), **extra
+        )
+    except gym.error.Error as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BadInput(f"config key 'env_id': {env_id!r}: {first}") from None
+    except (ImportError, TypeError, ValueError) as exc:
+        raise BadInput(f"config key 'env_id': cannot make {env_id!r}: {exc}") from None
+
+
+def reward_bounds(
+    reward_space: Any, given: list[float], env_id: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-objective (lo, hi): ``given`` (lo1, hi1, lo2, hi2, ...) wins, else a finite
+    ``reward_space``; a scalar reward without either is an error naming the key."""
+    if given:
+        if len(given) % 2:
+            raise BadInput("config key 'reward_bounds': give lo,hi per objective (an even count)")
+        pairs = np.asarray(given, dtype=np.float64).reshape(-1, 2)
+        lo, hi = pairs[:, 0], pairs[:, 1]
+        if reward_space is not None and lo.size != int(np.prod(reward_space.shape)):
+            raise BadInput(
+                f"config key 'reward_bounds': {lo.size} objectives given, {env_id} has "
+                f"{int(np.prod(reward_space.shape))}"
+            )
+    else:
+        space_lo = getattr(reward_space, "low", None)
+        space_hi = getattr(reward_space, "high", None)
+        if (
+            space_lo is None
+            or space_hi is None
+            or not (np.all(np.isfinite(space_lo)) and np.all(np.isfinite(space_hi)))
+        ):
+            raise BadInput(
+                f"config key 'reward_bounds' is required: {env_id} declares no finite reward "
+                "range; give lo,hi per objective (e.g. --set reward_bounds=0,1)"
+            )
+        lo = np.asarray(space_lo, dtype=np.float64).ravel()
+        hi = np.asarray(space_hi, dtype=np.float64).ravel()
+    if np.any(hi <= lo):
+        raise BadInput("config key 'reward_bounds': every objective needs lo < hi")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class Spaces:
+    """What a policy needs to know of an environment's observation and action spaces."""
+
+    obs_size: int
+    obs_discrete: int  # > 0: Discrete(n) observations, one-hot coded
+    obs_lo: np.ndarray
+    obs_hi: np.ndarray
+    act_size: int  # outputs of the policy
+    act_discrete: bool
+    act_lo: np.ndarray
+    act_hi: np.ndarray
+    act_dtype: Any
+
+    @classmethod
+    def of(cls, gym: Any, env: Any, env_id: str) -> Spaces:
+        box, discrete = gym.spaces.Box, gym.spaces.Discrete
+        obs, act = env.observation_space, env.action_space
+        if isinstance(obs, discrete):
+            n = int(obs.n)
+            empty = np.zeros(0)
+            obs_fields = (n, n, empty, empty)
+        elif isinstance(obs, box):
+            lo, hi = obs.low.astype(np.float64).ravel(), obs.high.astype(np.float64).ravel()
+            obs_fields = (lo.size, 0, lo, hi)
+        else:
+            raise BadInput(f"{env_id}: observation space {obs} is not supported (Box, Discrete)")
+        if isinstance(act, discrete):
+            n = int(act.n)
+            act_fields = (n, True, np.zeros(n), np.ones(n), np.int64)
+        elif isinstance(act, box):
+            lo, hi = act.low.astype(np.float64).ravel(), act.high.astype(np.float64).ravel()
+            finite = np.isfinite(lo) & np.isfinite(hi)
+            lo, hi = np.where(finite, lo, -1.0), np.where(finite, hi, 1.0)
+            act_fields = (lo.size, False, lo, hi, act.dtype)
+        else:
+            raise BadInput(f"{env_id}: action space {act} is not supported (Box, Discrete)")
+        return cls(*obs_fields, *act_fields)
+
+    def encode(self, observation: Any) -> np.ndarray:
+        """Observation -> policy input: one-hot, or finite dims in [-1, 1] and tanh for the rest."""
+        if self.obs_discrete:
+            x = np.zeros(self.obs_discrete)
+            x[int(observation)] = 1.0
+            return x
+        x = np.asarray(observation, dtype=np.float64).ravel()
+        finite = np.isfinite(self.obs_lo) & np.isfinite(self.obs_hi)
+        span = np.where(finite, self.obs_hi - self.obs_lo, 1.0)
+        scaled = 2.0 * (x - np.where(finite, self.obs_lo, 0.0)) / span - 1.0
+        return np.where(finite, np.clip(scaled, -1.0, 1.0), np.tanh(x))
+
+    def decode(self, out: np.ndarray) -> Any:
+        """Policy outputs in [0, 1] -> an action of the environment."""
+        if self.act_discrete:
+            return int(np.argmax(out[: self.act_size]))
+        return (self.act_lo + out[: self.act_size] * (self.act_hi - self.act_lo)).astype(
+            self.act_dtype
+        )
+
+
+class LinearPolicy:
+    """``sigma(W x + b)``: one output per action dimension (or per discrete action)."""
+
+    def __init__(self, genes: np.ndarray, inputs: int, outputs: int) -> None:
+        genes = np.asarray(genes, dtype=np.float64)
+        self.w = genes[: inputs * outputs].reshape(inputs, outputs)
+        self.b = genes[inputs * outputs :]
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        return 1.0 / (1.0 + np.exp(-(x @ self.w + self.b)))
+
+
+class GymTask(Task):
+    name: ClassVar[str] = "gym"
+    fields: ClassVar[dict[str, Field]] = {
+        "env_id": Field(str, "", help="a registered Gymnasium id, e.g. CartPole-v1"),
+        "environments": Field(
+            int, 12, 1, 10_000, "instances when env_seeds/env_kwargs are not given (seeds 0..n-1)"
+        ),
+        "env_seeds": Field("ints", [], 0, 2**31 - 1, "reset seed of each instance"),
+        "env_kwargs": Field(
+            "tables", [], help="gymnasium.make keywords of each instance (a TOML list of tables)"
+        ),
+        "reward_bounds": Field(
+            "floats", [], help="lo,hi per objective (default: the env's finite reward_space)"
+        ),
+        "thresholds": Field(
+            "floats", [0.9], 0.0, 1.0, "success threshold per objective (one value: all)"
+        ),
+        "after_termination": Field(
+            str,
+            "lower",
+            help="value of the steps after an early termination: lower (0) or upper (1)",
+            check=one_of("lower", "upper"),
+        ),
+        "policy": Field(str, "ctrnn", help="ctrnn or linear", check=one_of("ctrnn", "linear")),
+        "policy.hidden": Field(int, 2, 0, 256, "CTRNN neurons besides the output neurons"),
+        "policy.dt": Field(float, 0.05, 1e-4, 10.0, "CTRNN integration step per env step (s)"),
+    }
+    presets: ClassVar[dict[str, dict[str, Any]]] = {
+        "paper": {"population": 200, "steps_per_env": 500, "mutation_rate": 0.05},
+        "small": {
+            "population": 40,
+            "steps_per_env": 200,
+            "mutation_rate": 0.05,
+            "budget.wall_s": 600.0,
+        },
+        "tiny": {
+            "population": 8,
+            "steps_per_env": 50,
+            "mutation_rate": 0.1,
+            "budget.evaluations": 80,
+        },
+    }
+
+    def __init__(self, config: Mapping[str, Any]) -> None:
+        super().__init__(config)
+        self.env_id = str(config["env_id"]).strip()
+        if not self.env_id:
+            raise BadInput(
+                "config key 'env_id' is required: a registered Gymnasium id "
+                "(e.g. --set env_id=CartPole-v1)"
+            )
+        self._gym = import_gymnasium()
+        self._instances = instances(config)
+        self._envs: dict[int, Any] = {}
+        probe = self._env(0)
+        self.spaces = Spaces.of(self._gym, probe, self.env_id)
+        self._lo, self._hi = reward_bounds(
+            getattr(probe.unwrapped, "reward_space", None),
+            list(config["reward_bounds"]),
+            self.env_id,
+        )
+        k = self._lo.size
+        given = [float(x) for x in config["thresholds"]]
+        if len(given) not in (1, k):
+            raise BadInput(f"config key 'thresholds': give 1 or {k} values ({self.env_id})")
+        self._thresholds = given * k if len(given) == 1 else given
+        self._fill = 0.0 if config["after_termination"] == "lower" else 1.0
+        s = self.spaces
+        sensors = s.obs_discrete or s.obs_size
+        if config["policy"] == "ctrnn":
+            self._shape: CTRNNShape | None = CTRNNShape(
+                neurons=s.act_size + int(config["policy.hidden"]), sensors=sensors
+            )
+            self.space = self._shape.space()
+        else:
+            self._shape = None
+            self.space = BoxSpace.of(
+                [
+                    GeneBlock("w", sensors * s.act_size, *LINEAR_RANGE),
+                    GeneBlock("b", s.act_size, *LINEAR_RANGE),
+                ]
+            )
+        self._sensors = sensors
+
+    # ---------------------------------------------------------------- declarations
+    @property
+    def objectives(self) -> tuple[Objective, ...]:
+        return tuple(
+            Objective(f"reward_{k}" if len(self._thresholds) > 1 else "reward", 1.0, t)
+            for k, t in enumerate(self._thresholds)
+        )
+
+    @property
+    def environments(self) -> tuple[int, ...]:
+        return tuple(range(len(self._instances)))
+
+    def _env(self, env_id: int) -> Any:
+        env = self._envs.get(env_id)
+        if env is None:
+            kwargs, _ = self._instances[env_id]
+            extra = {"render_mode": "rgb_array"} if self.visual else {}
+            env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, **extra)
+            self._envs[env_id] = env
+        return env
+
+    def policy(self, genome: np.ndarray) -> Any:
+        if self._shape is not None:
+            return CTRNN(self._shape, genome, float(self.config["policy.dt"]))
+        return LinearPolicy(genome, self._sensors, self.spaces.act_size)
+
+    def normalise(self, reward: Any) -> tuple[float, ...]:
+        """Reward (scalar or vector) -> per-objective contributions in [0, 1]."""
+        r = np.asarray(reward, dtype=np.float64).ravel()
+        # a NaN reward (a broken environment) counts as the lower bound, never above Hmax
+        h = np.nan_to_num(np.clip((r - self._lo) / (self._hi - self._lo), 0.0, 1.0), nan=0.0)
+        return tuple(float(x) for x in h)
+
+    # ---------------------------------------------------------------- simulation
+    def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
+        env = self._env(env_id)
+        _, reset_seed = self._instances[env_id]
+        net = self.policy(genome)
+        spaces = self.spaces
+        observation, _ = env.reset(seed=reset_seed)
+        t = self.steps_per_env
+        for j in range(t):
+            action = spaces.decode(net.step(spaces.encode(observation)))
+            observation, reward, terminated, truncated, _ = env.step(action)
+            yield self.normalise(reward)
+            if terminated or truncated:
+                # the episode is over: the rest of the horizon is known without simulating it
+                rest = (self._fill,) * len(self._thresholds)
+                for _ in range(t - j - 1):
+                    yield rest
+                return None
+        return None
+
+    def render_frame(self, width: int, height: int) -> np.ndarray:
+        from PIL import Image
+
+        frames = [env.render() for env in self._envs.values() if env.render_mode]
+        if not frames or frames[-1] is None:
+            raise BadInput(f"{self.env_id} renders no rgb_array frames")
+        image = Image.fromarray(np.asarray(frames[-1], dtype=np.uint8)).resize((width, height))
+        return np.asarray(image, dtype=np.uint8)
+
+    def own_checks(self) -> list[str]:
+        """Gymnasium's own checker on each distinct instance (``gymnasium.utils.env_checker``)."""
+        from gymnasium.utils.env_checker import check_env
+
+        problems = []
+        distinct: dict[str, int] = {}
+        for i, (kwargs, _) in enumerate(self._instances):
+            distinct.setdefault(repr(sorted(kwargs.items())), i)
+        for env_id in distinct.values():
+            try:
+                check_env(self._env(env_id).unwrapped, skip_render_check=True)
+            except Exception as exc:  # the checker raises assertion and other errors
+                problems.append(f"gymnasium check_env on instance {env_id}: {exc}")
+        return problems
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+def instances(config: Mapping[str, Any]) -> list[tuple[dict[str, Any], int]]:
+    """(make keywords, reset seed) of each environment of the training set."""
+    seeds = [int(s) for s in config["env_seeds"]]
+    kwargs = [dict(k) for k in config["env_kwargs"]]
+    if kwargs and seeds and len(kwargs) != len(seeds):
+        raise BadInput(
+            f"config keys 'env_kwargs' ({len(kwargs)} tables) and 'env_seeds' "
+            f"({len(seeds)} seeds) must have the same length"
+        )
+    n = len(kwargs) or len(seeds) or int(config["environments"])
+    return [(kwargs[i] if kwargs else {}, seeds[i] if seeds else i) for i in range(n)]

@@ -1,0 +1,43 @@
+"""Small Gymnasium environments of our own, for the gym task's tests (``gym_envs:Corridor-v0``).
+
+``Corridor``: a cart on a line, pushed left or right; reward 1 per step while inside
+[-limit, limit], and the episode terminates on leaving it. From the reset position the policy
+that always pushes right leaves after exactly ``ceil((limit - start) / speed)`` steps.
+``NoSeed`` ignores the reset seed (not reproducible): the checkers must say so.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+
+class Corridor(gym.Env):
+    def __init__(self, limit: float = 1.0, speed: float = 0.1) -> None:
+        self.limit, self.speed = limit, speed
+        self.observation_space = gym.spaces.Box(-limit, limit, (1,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.x = 0.0
+        self.steps_taken = 0  # every call of step, for the tests
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.x = float(self.np_random.uniform(-0.05, 0.05))
+        return np.array([self.x], dtype=np.float32), {}
+
+    def step(self, action):
+        self.steps_taken += 1
+        self.x += self.speed if int(action) == 1 else -self.speed
+        out = abs(self.x) > self.limit
+        obs = np.clip(np.array([self.x], dtype=np.float32), -self.limit, self.limit)
+        return obs, 1.0, out, False, {}
+
+
+class NoSeed(Corridor):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.x = float(np.random.default_rng().uniform(-0.05, 0.05))  # ignores the seed
+        return np.array([self.x], dtype=np.float32), {}
+
+
+gym.register(id="Corridor-v0", entry_point="gym_envs:Corridor")
+gym.register(id="NoSeed-v0", entry_point="gym_envs:NoSeed")

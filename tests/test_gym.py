@@ -1,0 +1,186 @@
+"""The gym task: Gymnasium and MO-Gymnasium environments with safe early stopping, through the
+command a user runs (real gymnasium environments, real processes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_runner import evo
+from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Job, Stopping
+from evo_iupg.common.core.task import load_task_class
+
+HERE = Path(__file__).parent
+CARTPOLE = ["--set", "env_id=CartPole-v1", "--set", "reward_bounds=0,1"]
+# goal-reaching: the steps after reaching the top count at the upper bound; with 200 steps some
+# controllers of seed 4 get there early, so the front has something to stop against
+MOUNTAINCAR = ["--set", "env_id=mo-mountaincarcontinuous-v0", "--set", "after_termination=upper"]
+MOUNTAINCAR += ["--set", "steps_per_env=200", "--set", "budget.evaluations=160"]
+
+
+def gym_task(**config):
+    cls = load_task_class("gym")
+    fields = cls.config_fields()
+    values = {k: f.default for k, f in fields.items()}
+    values.update({k: fields[k].parse(k, v) for k, v in config.items()})
+    return cls(values)
+
+
+def exactness_pair(root: Path, extra: list[str]) -> tuple[dict, dict]:
+    args = ["run", "gym", "--preset", "tiny", "--seed", "4", "--workers", "0"]
+    args += ["--deterministic", "--quiet", *extra]
+    out = []
+    for mode in ("none", "both"):
+        res = evo(*args, "--stopping", mode, "--out", str(root / mode), cwd=HERE)
+        assert res.returncode == 0, res.stderr
+        out.append(json.loads((root / mode / "summary.json").read_text()))
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("extra", [CARTPOLE, MOUNTAINCAR], ids=["CartPole-v1", "mo-mountaincar"])
+def test_exactness_pair_same_front_history_fewer_steps_counterfactual_exact(tmp_path, extra):
+    full, cut = exactness_pair(tmp_path, extra)
+    assert full["front_history_sha256"] == cut["front_history_sha256"]
+    assert cut["steps_simulated"] < full["steps_simulated"]
+    # what the run without stopping says stopping would have cost is what it cost
+    assert full["steps_by_variant"]["ws1bs1"] == cut["steps_simulated"]
+    assert cut["steps_by_variant"]["ws0bs0"] == full["steps_simulated"]
+    assert full["evaluations"] == cut["evaluations"]
+
+
+def test_multi_objective_environment_has_one_objective_per_reward(tmp_path):
+    task = gym_task(env_id="mo-mountaincarcontinuous-v0")
+    assert [o.name for o in task.objectives] == ["reward_0", "reward_1"]
+    assert list(task.hmax) == [1.0, 1.0]
+    # reward_space (-1, 0) per objective: a time penalty of -1 is 0, no fuel used is 1
+    assert task.normalise(np.array([-1.0, 0.0])) == (0.0, 1.0)
+    assert task.normalise(np.array([-7.0, 3.0])) == (0.0, 1.0)  # clipped into the bounds
+    task.close()
+
+
+def test_distributed_tiny_run_with_two_workers(tmp_path):
+    res = evo(
+        "run", "gym", "--preset", "tiny", "--workers", "2", "--quiet", *CARTPOLE,
+        "--out", str(tmp_path / "run"), timeout=240,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["task"] == "gym" and summary["evaluations"] >= 8  # the population, at least
+    assert summary["stop_reason"] in ("success", "budget.evaluations")
+    assert summary["dropped_messages"] == 0
+
+
+def test_terminating_episode_yields_the_lower_bound_without_stepping(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(HERE))
+    task = gym_task(env_id="gym_envs:Corridor-v0", reward_bounds=[0.0, 1.0], steps_per_env=40,
+                    policy="linear")  # fmt: skip
+    # weights 0, bias +8: always push right, so the cart leaves [-1, 1] after 10 or 11 steps
+    genome = np.array([0.0, 0.0, 0.0, 8.0])
+    contributions = list(task.episode(genome, 0, np.random.default_rng(0)))
+    env = task._env(0).unwrapped
+    assert len(contributions) == 40
+    assert env.steps_taken in (10, 11)
+    # every step up to termination earns the reward; the rest of the horizon is the lower bound
+    assert contributions[: env.steps_taken] == [(1.0,)] * env.steps_taken
+    assert contributions[env.steps_taken :] == [(0.0,)] * (40 - env.steps_taken)
+    # against a front member at 0.9 the bound (m + 40 - j) / 40 of step j > m is dominated
+    # from j = m + 5 on: the evaluator stops there, spending no environment step on the fill
+    m = env.steps_taken
+    job = Job(0, 1, genome, 0, 0, (0,), (0,), bar=np.array([[0.9]]))
+    result = evaluate(task, job, 0, Stopping(within=True, between=True))
+    assert result.stopped is not None
+    assert result.steps[0] == m + 5
+    assert result.stopped.bound == [35 / 40]
+    assert env.steps_taken == 2 * m
+    task.close()
+
+
+def test_upper_fill_after_reaching_the_goal(monkeypatch):
+    monkeypatch.syspath_prepend(str(HERE))
+    task = gym_task(env_id="gym_envs:Corridor-v0", reward_bounds=[0.0, 1.0], steps_per_env=40,
+                    policy="linear", after_termination="upper")  # fmt: skip
+    contributions = list(task.episode(np.array([0.0, 0.0, 0.0, 8.0]), 0, np.random.default_rng(0)))
+    assert contributions == [(1.0,)] * 40
+    task.close()
+
+
+def test_check_passes_the_contract_and_gymnasium_checker():
+    res = evo("check", "gym", *CARTPOLE)
+    assert res.returncode == 0, res.stderr
+    assert "contract holds" in res.stdout
+
+
+def test_check_reports_an_environment_that_ignores_its_seed():
+    res = evo("check", "gym", "--set", "env_id=gym_envs:NoSeed-v0", "--set", "reward_bounds=0,1",
+              cwd=HERE)  # fmt: skip
+    assert res.returncode == 1
+    assert "check_env" in res.stdout + res.stderr  # gymnasium's own checker spoke
+    assert "other values" in res.stdout + res.stderr  # and the core's determinism check
+
+
+def test_own_environment_through_module_colon_id(tmp_path):
+    res = evo(
+        "run", "gym", "--preset", "tiny", "--workers", "0", "--quiet",
+        "--set", "env_id=gym_envs:Corridor-v0", "--set", "reward_bounds=0,1",
+        "--out", str(tmp_path / "run"), cwd=HERE,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["task"] == "gym"
+
+
+@pytest.mark.parametrize(
+    ("sets", "needle"),
+    [
+        (["env_id=NoSuchEnv-v0"], "NoSuchEnv"),
+        ([], "env_id"),
+        (["env_id=CartPole-v1"], "reward_bounds"),
+        (["env_id=CartPole-v1", "reward_bounds=0,1,2"], "reward_bounds"),
+        (["env_id=CartPole-v1", "reward_bounds=1,0"], "reward_bounds"),
+        (["env_id=mo-mountaincarcontinuous-v0", "thresholds=0.5,0.5,0.5"], "thresholds"),
+        (["env_id=CartPole-v1", "reward_bounds=0,1", "env_seeds=1,2", "env_kwargs=[{}]"], "same"),
+        (["env_id=CartPole-v1", "reward_bounds=0,1", "env_kwargs={}"], "env_kwargs"),
+        (["env_id=CarRacing-v3", "reward_bounds=0,1"], "CarRacing"),
+    ],
+)
+def test_bad_gym_config_exits_2_with_one_line(tmp_path, sets, needle):
+    args = [x for s in sets for x in ("--set", s)]
+    res = evo("run", "gym", "--preset", "tiny", *args, "--out", str(tmp_path / "out"), timeout=60)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_extra_exits_2_naming_it(tmp_path):
+    # a real interpreter in which gymnasium cannot be imported, as without the extra
+    code = (
+        "import sys; sys.modules['gymnasium'] = None; "
+        "from evo_iupg.master.cli import main; sys.argv[0] = 'evo'; sys.exit(main())"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code, "run", "gym", *CARTPOLE, "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=60, check=False,
+        env={**os.environ, "PYTHONPATH": ""},
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "[gym]" in lines[0], res.stderr
+
+
+def test_core_modules_do_not_import_gymnasium():
+    code = "import sys, evo_iupg.master.run, evo_iupg.worker.service; "
+    code += "print('gymnasium' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_bad_config_rejected_in_process():
+    with pytest.raises(BadInput, match="env_id"):
+        gym_task()
