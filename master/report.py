@@ -5,9 +5,11 @@ stream of ``events.jsonl`` into plain series, one value per evaluation event (th
 Pareto-GA figure is "evaluations so far", counting evaluation events only) or per generation.
 
 - Pareto-GA runs (evaluation events whose ``fitness`` is a list) get the paper's Fig. 3 as
-  ``fig3.png``/``fig3.svg``: (a) best and mean scalar fitness (the product of the objectives),
-  (b) front size, (c) environments started per genome against the training-set size, (d) steps
-  per genome; dashed vertical lines mark shaping events.
+  ``fig3.png``/``fig3.svg``: (a) best and mean scalar fitness (the product of the objectives)
+  over the same window, the last ``population`` completed evaluations, (b) front size,
+  (c) environments started per genome, grey: the training-set size (what every genome starts
+  without between stopping), (d) steps per genome, grey: the started environments run in full
+  (without within stopping); dashed vertical lines mark shaping events.
 - Crowding runs (``generation`` events) get ``symreg.png``/``symreg.svg``: best and mean error
   per generation and the cumulative cost in steps and CPU seconds.
 - Every run gets ``summary.txt``.
@@ -134,33 +136,33 @@ def scalar_fitness(evals: Sequence[Event]) -> list[float | None]:
     return out
 
 
-def running_mean(values: Sequence[float | None], window: int) -> np.ndarray:
-    """Mean of the known values among the last ``window`` entries up to each index (NaN if none)."""
+def window_stats(values: Sequence[float | None], window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and maximum, at each index, of the last ``window`` known values up to it (entries
+    that are None are skipped, so the window reaches back over them): both over the same set of
+    values, so the maximum is never below the mean, and NaN only before the first known value.
+    """
     if window < 1:
         raise ValueError("window must be at least 1")
-    known = np.array([v is not None for v in values], dtype=bool)
-    vals = np.array([0.0 if v is None else float(v) for v in values], dtype=float)
-    sums = np.concatenate(([0.0], np.cumsum(vals)))
-    counts = np.concatenate(([0], np.cumsum(known)))
-    hi = np.arange(1, len(values) + 1)
-    lo = np.maximum(hi - window, 0)
-    n = counts[hi] - counts[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, (sums[hi] - sums[lo]) / np.maximum(n, 1), np.nan)
-
-
-def running_best_by_epoch(values: Sequence[float | None], epochs: Sequence[Any]) -> np.ndarray:
-    """Best known value so far within the current epoch (resets when the epoch changes)."""
-    out = np.full(len(values), np.nan)
-    best = math.nan
-    current: Any = object()
-    for i, (v, epoch) in enumerate(zip(values, epochs, strict=True)):
-        if epoch != current:
-            current, best = epoch, math.nan
-        if v is not None and (math.isnan(best) or v > best):
-            best = v
-        out[i] = best
-    return out
+    mean = np.full(len(values), np.nan)
+    best = np.full(len(values), np.nan)
+    known = np.array([float(v) for v in values if v is not None], dtype=float)
+    if not len(known):
+        return mean, best
+    w = min(window, len(known))
+    # known value number c (1-based) closes the window known[max(0, c - w):c]
+    k_mean = np.empty(len(known))
+    k_best = np.empty(len(known))
+    k_mean[: w - 1] = np.cumsum(known[: w - 1]) / np.arange(1, w)
+    k_best[: w - 1] = np.maximum.accumulate(known[: w - 1])
+    full = np.lib.stride_tricks.sliding_window_view(known, w)
+    k_mean[w - 1 :] = full.mean(axis=1)
+    k_best[w - 1 :] = full.max(axis=1)
+    k_mean = np.minimum(k_mean, k_best)  # a rounding of the mean must not lift it above the max
+    count = np.cumsum([v is not None for v in values])
+    seen = count > 0
+    mean[seen] = k_mean[count[seen] - 1]
+    best[seen] = k_best[count[seen] - 1]
+    return mean, best
 
 
 def shaping_indices(events: Sequence[Event]) -> list[int]:
@@ -206,29 +208,55 @@ def steps_per_genome(evals: Sequence[Event]) -> list[float | None]:
     ]
 
 
+def steps_per_env_of(evals: Sequence[Event]) -> int:
+    """The steps of one environment, as the events show it: the most steps any environment
+    ran (a completed environment runs them all); 0 without per-environment steps."""
+    return max(
+        (int(n) for e in evals if isinstance(e.get("steps"), dict) for n in e["steps"].values()),
+        default=0,
+    )
+
+
+def steps_without_within(evals: Sequence[Event], steps_per_env: int) -> list[float | None]:
+    """What each init/child evaluation would have simulated without within stopping: every
+    environment it started run to its end (between stopping still skips the others)."""
+    return [None if n is None else n * steps_per_env for n in envs_started(evals)]
+
+
 @dataclass(frozen=True)
 class Fig3Series:
     x: np.ndarray  # evaluations so far: 1, 2, ..., n
-    best: np.ndarray
-    mean: np.ndarray
+    window: int  # the window of the means and of best: this many evaluations of their kind
+    best: np.ndarray  # max product fitness over the last `window` completed evaluations
+    mean: np.ndarray  # mean product fitness over the same evaluations
     front_size: np.ndarray
-    envs: np.ndarray
-    training_set_size: np.ndarray
-    steps: np.ndarray
+    envs: np.ndarray  # mean environments started over the last `window` genome evaluations
+    training_set_size: np.ndarray  # (c)'s reference: what every genome starts without between
+    steps: np.ndarray  # mean steps simulated over the last `window` genome evaluations
+    steps_without_within: np.ndarray  # (d)'s reference: the same genomes' started envs in full
     shaping: list[int]
 
 
-def fig3_series(events: Sequence[Event], population: int) -> Fig3Series:
+def fig3_series(
+    events: Sequence[Event], population: int, steps_per_env: int | None = None
+) -> Fig3Series:
+    """The series of Fig. 3. Windows hold the last ``population`` evaluations of their kind:
+    completed ones for fitness (a stopped evaluation's fitness is only a bound, a
+    re-evaluation's the old training set's), init/child ones for environments and steps.
+    ``steps_per_env`` (the run's config) defaults to what the events show."""
     evals = evaluations(events)
-    fit = scalar_fitness(evals)
+    mean, best = window_stats(scalar_fitness(evals), population)
+    t = steps_per_env if steps_per_env else steps_per_env_of(evals)
     return Fig3Series(
         x=np.arange(1, len(evals) + 1),
-        best=running_best_by_epoch(fit, [e.get("epoch") for e in evals]),
-        mean=running_mean(fit, population),
+        window=population,
+        best=best,
+        mean=mean,
         front_size=np.array(front_sizes(evals)),
-        envs=running_mean(envs_started(evals), population),
+        envs=window_stats(envs_started(evals), population)[0],
         training_set_size=np.array(training_set_sizes(evals)),
-        steps=running_mean(steps_per_genome(evals), population),
+        steps=window_stats(steps_per_genome(evals), population)[0],
+        steps_without_within=window_stats(steps_without_within(evals, t), population)[0],
         shaping=shaping_indices(events),
     )
 
@@ -386,29 +414,41 @@ def _new_figure(height: float) -> Any:
     return fig
 
 
+REFERENCE = {"color": "0.6", "linewidth": 2.0}  # the paper's grey lines: what stopping saved
+
+
 def draw_fig3(series: Fig3Series, title: str) -> Any:
     fig = _new_figure(10.0)
     axes = fig.subplots(4, 1, sharex=True)
     a, b, c, d = axes
-    a.plot(series.x, series.best, label="best (this epoch)")
-    a.plot(series.x, series.mean, label="mean (window)")
+    w = series.window
+    a.plot(series.x, series.best, label=f"best of the last {w} completed")
+    a.plot(series.x, series.mean, label=f"mean of the same {w}")
     a.set_ylabel("fitness\n(product)")
-    a.legend(loc="best", fontsize="small")
     b.plot(series.x, series.front_size, color="tab:green")
     b.set_ylabel("front size")
-    c.plot(series.x, series.envs, label="envs started (window mean)")
-    c.plot(series.x, series.training_set_size, "--", label="training-set size")
+    c.plot(series.x, series.training_set_size, **REFERENCE, label="without between stopping")
+    c.plot(series.x, series.envs, color="black", label="started")
     c.set_ylabel("environments\nper genome")
-    c.legend(loc="best", fontsize="small")
-    d.plot(series.x, series.steps, color="tab:purple")
+    d.plot(series.x, series.steps_without_within, **REFERENCE, label="without within stopping")
+    d.plot(series.x, series.steps, color="black", label="simulated")
     d.set_ylabel("steps\nper genome")
     d.set_xlabel("evaluations")
-    for ax, letter in zip(axes, "abcd", strict=True):
-        ax.set_title(f"({letter})", loc="left", fontsize="small")
+    captions = {
+        a: f"(a) over the last {w} completed evaluations (stopped ones and re-evaluations "
+        "left out)",
+        b: "(b)",
+        c: f"(c) mean over the last {w} genomes; grey: the training set",
+        d: f"(d) mean over the last {w} genomes; grey: their started environments in full",
+    }
+    for ax in axes:
+        ax.set_title(captions[ax], loc="left", fontsize="small")
         for i, x in enumerate(series.shaping):
             ax.axvline(
                 x, color="grey", linestyle="--", linewidth=0.8, label="shaping" if i == 0 else None
             )
+    for ax in (a, c, d):
+        ax.legend(loc="best", fontsize="small")
     fig.suptitle(title)
     return fig
 
@@ -460,7 +500,8 @@ def write_report(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     if is_pareto(run.events):
-        series = fig3_series(run.events, run.population)
+        t = int(run.spec.get("config", {}).get("steps_per_env", 0) or 0)
+        series = fig3_series(run.events, run.population, t or None)
         written += _save(draw_fig3(series, _title(run)), out, "fig3")
     gens = generation_series(run.events)
     if len(gens["generation"]):

@@ -82,11 +82,12 @@ class MasterService:
         self.issuer = uuid.uuid4().hex[:12]
         self._interrupted = False
         self.gone: set[str] = set()  # workers whose liveliness token went away
-        self.rundir = RunDir(self.out, resume=resume)
         if resume:
+            self.rundir = RunDir(self.out, resume=resume)
             self.task, self.search = self._restore()
         else:
-            self.task, self.search = build(spec)
+            self.task, self.search = build(spec)  # bad config fails before the run directory
+            self.rundir = RunDir(self.out, resume=resume)
             self.rundir.write_config(spec.to_json())
         self.progress = Progress(spec, enabled=show_progress)
         self._published_version = -1
@@ -149,7 +150,9 @@ class MasterService:
                         self.search.stop_reason = "interrupted"
                         break
                     self._step(timeout=0.02)
-                    self.progress.update(self.search)
+                    self.progress.update(
+                        self.search, workers_alive=len(self.workers_seen - self.gone)
+                    )
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)

@@ -11,19 +11,23 @@ import numpy as np
 import pytest
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.report import (
+    draw_fig3,
     envs_started,
     evaluations,
     fig3_series,
     generation_series,
     is_pareto,
+    is_stopped,
+    load_run,
     parse_event_lines,
     product_fitness,
-    running_best_by_epoch,
-    running_mean,
     saved_percent,
     scalar_fitness,
     shaping_indices,
+    steps_per_env_of,
     steps_per_genome,
+    steps_without_within,
+    window_stats,
     write_report,
 )
 from evo_iupg.master.run import resolve_spec, run_serial
@@ -198,23 +202,35 @@ def test_product_fitness_and_scalar_series():
     assert scalar_fitness(evals) == pytest.approx([0.2, None, 0.4, None, 0.125])
 
 
-def test_running_mean_ignores_unknown_values_within_the_window():
+def test_window_stats_reach_back_over_unknown_values():
     values = [0.2, None, 0.4, None, 0.125]
-    assert running_mean(values, 1) == pytest.approx(
-        [0.2, math.nan, 0.4, math.nan, 0.125], nan_ok=True
-    )
-    assert running_mean(values, 2) == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.125])
-    assert running_mean(values, 3) == pytest.approx([0.2, 0.2, 0.3, 0.4, 0.2625])
-    assert running_mean(values, 100) == pytest.approx([0.2, 0.2, 0.3, 0.3, 0.725 / 3])
-    assert running_mean([None, None], 2) == pytest.approx([math.nan, math.nan], nan_ok=True)
-    assert len(running_mean([], 3)) == 0
+    mean, best = window_stats(values, 1)
+    assert mean == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.125])  # no gap where a value is unknown
+    assert best == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.125])
+    mean, best = window_stats(values, 2)
+    assert mean == pytest.approx([0.2, 0.2, 0.3, 0.3, 0.2625])
+    assert best == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.4])
+    mean, best = window_stats(values, 100)
+    assert mean == pytest.approx([0.2, 0.2, 0.3, 0.3, 0.725 / 3])
+    mean, best = window_stats([None, 0.5, None], 2)  # NaN only before the first known value
+    assert mean == pytest.approx([math.nan, 0.5, 0.5], nan_ok=True)
+    assert all(np.isnan(window_stats([None, None], 2)[1]))
+    assert len(window_stats([], 3)[0]) == 0
     with pytest.raises(ValueError):
-        running_mean([1.0], 0)
+        window_stats([1.0], 0)
 
 
-def test_best_resets_with_the_epoch():
-    best = running_best_by_epoch([0.2, None, 0.4, None, 0.125, 0.1], [0, 0, 0, 1, 1, 1])
-    assert best == pytest.approx([0.2, 0.2, 0.4, math.nan, 0.125, 0.125], nan_ok=True)
+def test_window_stats_are_mean_and_max_of_the_same_window():
+    rng = np.random.default_rng(5)
+    values = [None if rng.random() < 0.4 else float(rng.random()) for _ in range(300)]
+    values += [0.1] * 50  # equal values: a rounded mean must not exceed their maximum
+    for window in (1, 3, 8, 40):
+        mean, best = window_stats(values, window)
+        for i in range(len(values)):
+            seen = [v for v in values[: i + 1] if v is not None][-window:]
+            assert mean[i] == pytest.approx(sum(seen) / len(seen))
+            assert best[i] == max(seen)
+        assert np.all(best >= mean)
 
 
 def test_shaping_indices_count_evaluations_before_each_shaping_event():
@@ -226,14 +242,22 @@ def test_environments_and_steps_per_genome():
     evals = evaluations(EVENTS)
     assert envs_started(evals) == [1.0, 1.0, 1.0, None, 2.0]
     assert steps_per_genome(evals) == [6.0, 3.0, 6.0, None, 8.0]
+    assert steps_per_env_of(evals) == 6
+    assert steps_without_within(evals, 6) == [6.0, 6.0, 6.0, None, 12.0]
     s = fig3_series(EVENTS, population=2)
-    assert list(s.x) == [1, 2, 3, 4, 5]
-    assert s.mean == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.125])
-    assert s.best == pytest.approx([0.2, 0.2, 0.4, math.nan, 0.125], nan_ok=True)
+    assert list(s.x) == [1, 2, 3, 4, 5] and s.window == 2
+    # the last 2 completed evaluations: 0.2; 0.2; 0.2, 0.4; the same; 0.4, 0.125
+    assert s.mean == pytest.approx([0.2, 0.2, 0.3, 0.3, 0.2625])
+    assert s.best == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.4])
     assert list(s.front_size) == [1, 1, 2, 2, 1]
     assert list(s.training_set_size) == [1, 1, 1, 2, 2]
-    assert s.envs == pytest.approx([1.0, 1.0, 1.0, 1.0, 2.0])
-    assert s.steps == pytest.approx([6.0, 4.5, 4.5, 6.0, 8.0])
+    # the last 2 init/child evaluations (the re-evaluation is not a genome's)
+    assert s.envs == pytest.approx([1.0, 1.0, 1.0, 1.0, 1.5])
+    assert s.steps == pytest.approx([6.0, 4.5, 4.5, 4.5, 7.0])
+    assert s.steps_without_within == pytest.approx([6.0, 6.0, 6.0, 6.0, 9.0])
+    assert fig3_series(EVENTS, 2, steps_per_env=10).steps_without_within == pytest.approx(
+        [10.0, 10.0, 10.0, 10.0, 15.0]
+    )
     assert s.shaping == [3]
 
 
@@ -265,3 +289,65 @@ def test_report_of_handcrafted_events_without_summary(tmp_path):
     assert "stop_reason: budget.evaluations" in text
     assert "evaluations: 5  stopped evaluations: 1 (20.0%)" in text
     assert "k=1: at 3 evaluations" in text
+
+
+# ------------------------------------------------------------ Fig. 3 of a real run
+@pytest.fixture(scope="module")
+def quadruped_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("quadruped") / "run"
+    make_run(out, "quadruped", {})
+    return out
+
+
+def test_fig3_panel_a_has_no_gaps_and_best_is_never_below_mean(quadruped_run):
+    run = load_run(quadruped_run)
+    evals = evaluations(run.events)
+    fit = scalar_fitness(evals)
+    # the run has what used to open gaps: stopped evaluations and re-evaluations after shaping
+    assert any(is_stopped(e) for e in evals) and any(e["kind"] == "reeval" for e in evals)
+    assert len({e["epoch"] for e in evals}) > 1 and fit[0] is not None
+    s = fig3_series(run.events, run.population, 30)
+    assert len(s.x) == len(evals) > 50
+    assert np.all(np.isfinite(s.best)) and np.all(np.isfinite(s.mean))
+    assert np.all(s.best >= s.mean)
+    assert np.any(s.best > s.mean)
+    for series in (s.envs, s.steps, s.steps_without_within):  # (c), (d) continuous too
+        assert np.all(np.isfinite(series))
+
+
+def test_fig3_reference_lines_are_at_or_above_what_was_evaluated(quadruped_run):
+    run = load_run(quadruped_run)
+    evals = evaluations(run.events)
+    t = int(run.spec["config"]["steps_per_env"])
+    assert steps_per_env_of(evals) == t
+    s = fig3_series(run.events, run.population, t)
+    # (c) without between stopping every genome starts the whole training set
+    assert np.all(s.training_set_size >= s.envs)
+    assert np.any(s.training_set_size > s.envs)
+    assert np.all(s.envs >= 1.0)
+    # (d) without within stopping every started environment runs its t steps
+    assert np.all(s.steps_without_within >= s.steps)
+    assert np.any(s.steps_without_within > s.steps)  # within stopping saved steps here
+    genomes = [e for e in evals if e["kind"] in ("init", "child")]
+    assert s.steps_without_within[-1] == pytest.approx(
+        np.mean([len(e["steps"]) * t for e in genomes[-run.population :]])
+    )
+
+
+def test_fig3_draws_grey_reference_lines_and_names_its_window(quadruped_run):
+    run = load_run(quadruped_run)
+    s = fig3_series(run.events, run.population, 30)
+    fig = draw_fig3(s, "t")
+    a, _, c, d = fig.axes
+    assert f"last {run.population} completed evaluations" in a.get_title(loc="left")
+    assert [t.get_text() for t in a.get_legend().get_texts()][:2] == [
+        f"best of the last {run.population} completed",
+        f"mean of the same {run.population}",
+    ]
+    for ax, label, reference in (
+        (c, "without between stopping", s.training_set_size),
+        (d, "without within stopping", s.steps_without_within),
+    ):
+        grey = [line for line in ax.get_lines() if line.get_label() == label]
+        assert len(grey) == 1 and grey[0].get_color() == "0.6"
+        assert np.array_equal(grey[0].get_ydata(), reference)
