@@ -310,21 +310,61 @@ def replay(
 
 @app.command()
 def report(
-    run_dirs: Annotated[list[Path], typer.Argument(help="run directories")],
+    run_dirs: Annotated[
+        list[Path], typer.Argument(help="run directories, or symreg cost tables (files, dirs)")
+    ],
     out: Annotated[
         Path | None, typer.Option(help="output directory (default RUN_DIR/report)")
     ] = None,
+    depth: Annotated[
+        int | None, typer.Option(help="symreg target depth of fig7.png (default 7, else deepest)")
+    ] = None,
 ) -> None:
     """Figures (PNG, SVG) and a text summary of each run; with several runs of one task also
-    the cost of shaping per stopping variant across them (Fig. 5, Table II)."""
-    from evo_iupg.master.analysis import write_aggregate
+    the cost of shaping per stopping variant across them (Fig. 5, Table II). Symreg runs and
+    cost tables (bench/symreg_paper.py's, or a directory of them) get Fig. 7 instead: the cost
+    per generation with and without stopping over seeds, fits, intervals, history hashes."""
+    import shlex
+
+    from evo_iupg.master.analysis import is_cost_source, is_run_dir, write_aggregate, write_fig7
     from evo_iupg.master.report import write_report
 
-    for run_dir in run_dirs:
+    fig7 = [is_cost_source(p) for p in run_dirs]
+    if any(fig7) and not all(fig7):
+        other = next(p for p, f in zip(run_dirs, fig7, strict=True) if not f)
+        if not other.exists():
+            raise BadInput(f"{other}: no such file or directory")
+        raise BadInput(
+            f"{other}: not a symreg run or cost table; Fig. 7 cannot pool it with the others"
+        )
+    runs = [p for p in run_dirs if not any(fig7) or is_run_dir(p)]
+    # Fig. 7 needs pairs: several symreg runs, or cost tables; one symreg run gets its report
+    do_fig7 = any(fig7) and (len(run_dirs) > 1 or len(runs) < len(run_dirs))
+    if depth is not None and not do_fig7:
+        raise BadInput("--depth applies to Fig. 7: give several symreg runs or cost tables")
+    for run_dir in runs:
         target = out / run_dir.name if out is not None and len(run_dirs) > 1 else out
         for path in write_report(run_dir, target):
             print(path)
-    if len(run_dirs) > 1:
+    if do_fig7:
+        command = shlex.join(
+            ["evo", "report", *map(str, run_dirs)]
+            + (["--depth", str(depth)] if depth is not None else [])
+            + (["--out", str(out)] if out is not None else [])
+        )
+        text, paths, results = write_fig7(run_dirs, out or Path("report"), command, depth)
+        print(text, end="")
+        for path in paths:
+            print(path)
+        bad = [f"depth {r.depth} seed {p.seed}" for r in results for p in r.mismatches]
+        if bad:
+            print(
+                f"evo: exactness check failed: front_history_sha256 differs with and without "
+                f"stopping for {', '.join(bad)}",
+                file=sys.stderr,
+            )
+            raise typer.Exit(1)
+    elif len(run_dirs) > 1:
         for path in write_aggregate(run_dirs, out or Path("report")):
             print(path)
 
