@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 from evo_iupg.common.core.config import parse_assignments
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, RunFailed
 
 try:  # typer < 0.20 depends on click; later releases vendor it
     from click.exceptions import ClickException as _CliError
@@ -38,6 +38,9 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     except BadInput as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RunFailed as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
     except _CliError as exc:
         message = " ".join(exc.format_message().split())
         print(f"{prog}: error: {message}", file=sys.stderr)

@@ -19,7 +19,7 @@ from typing import Any
 
 from evo_iupg.common.transport.session import Keys, session_config
 from evo_iupg.master.run import RunSpec
-from evo_iupg.master.rundir import read_checkpoint
+from evo_iupg.master.rundir import WORKERS_LOG, read_checkpoint
 from evo_iupg.master.service import MasterService
 
 
@@ -70,23 +70,27 @@ def run_embedded(
         spec, out, Keys(run_id), config, resume=resume, show_progress=show_progress
     )
     procs: list[subprocess.Popen] = []
+    # the workers' own messages go to the run directory: the master reports their failures
+    # on the terminal itself, and nothing draws across its live panel
+    log = open(Path(out) / WORKERS_LOG, "ab")  # noqa: SIM115 - closed in the finally below
+    grace_s = 0.0
     try:
         for i in range(workers):
             procs.append(
                 subprocess.Popen(
                     worker_command(run_id, endpoint, i),
                     stdout=subprocess.DEVNULL,
+                    stderr=log,
                     # workers are told "done" by the master; Ctrl-C is the master's to handle
                     start_new_session=True,
                 )
             )
         result = master.run()
-    except KeyboardInterrupt:
-        # the master has written its checkpoint and summary; the workers were never told
-        # "done", so stop them now rather than after the grace period
+        grace_s = 5.0  # they were told "done" and exit by themselves
+    finally:
+        # interrupted or failed: the master has written its checkpoint and summary; stop
+        # the workers now rather than after the grace period
         master.close()
-        stop_workers(procs, grace_s=0.0)
-        raise
-    master.close()
-    stop_workers(procs, grace_s=5.0)  # they were told "done" and exit by themselves
+        stop_workers(procs, grace_s=grace_s)
+        log.close()
     return result

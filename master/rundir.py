@@ -25,6 +25,7 @@ EVENTS = "events.jsonl"
 BEST = "best.json"
 CHECKPOINT = "checkpoint.pkl"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.pkl"
+WORKERS_LOG = "workers.log"  # the embedded workers' stderr
 CHECKPOINT_SCHEMA = 2
 _MAGIC = b"evo-iupg checkpoint\n"
 

@@ -9,6 +9,11 @@ Exactly once: a job goes to the one worker whose ``get`` it answers; every job h
 an attempt; the search accepts one result per (id, attempt) and drops late, duplicate and
 stale-epoch ones (counted). A requeued job gets a new attempt, so the old attempt's result,
 should it still come, is dropped.
+
+A run that cannot go on ends with :class:`RunFailed` (checkpoint and summary written) instead of
+waiting forever: when every worker still there has reported that it cannot build the task, or
+when one genome's evaluation has failed ``MAX_JOB_FAILURES`` times (a task that raises on a
+genome raises on every attempt).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, RunFailed
 from evo_iupg.common.core.jobs import Job
 from evo_iupg.common.core.task import Task
 from evo_iupg.common.transport.session import Keys, open_session
@@ -39,6 +44,7 @@ log = logging.getLogger("evo.master")
 
 PARK_S = 2.0  # a parked job request is answered "idle" after this long (workers ask again)
 DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" this long
+MAX_JOB_FAILURES = 3  # a genome whose evaluation raised this often ends the run
 
 
 @dataclass
@@ -55,6 +61,7 @@ class ServiceCounters:
     lease_expired: int = 0
     workers_lost: int = 0
     jobs_sent: int = 0
+    failures: int = 0  # failure reports: workers that cannot build the task, jobs that raised
 
 
 class MasterService:
@@ -82,6 +89,9 @@ class MasterService:
         self.issuer = uuid.uuid4().hex[:12]
         self._interrupted = False
         self.gone: set[str] = set()  # workers whose liveliness token went away
+        self.unable: dict[str, str] = {}  # worker -> why it cannot build the task
+        self.job_failures: dict[int, int] = {}  # genome -> failed evaluations
+        self.failure: str | None = None  # set when the run cannot go on
         if resume:
             self.rundir = RunDir(self.out, resume=resume)
             self.task, self.search = self._restore()
@@ -93,6 +103,7 @@ class MasterService:
         self._published_version = -1
         self._next_checkpoint = time.perf_counter() + self.checkpoint_s
         self._config_reply = encode("config", keys.run_id, spec.to_json())
+        self._ack = encode("ack", keys.run_id, {})
         self.session = open_session(config)
         self._declare()
 
@@ -103,6 +114,7 @@ class MasterService:
         self._entities = [
             s.declare_queryable(k.next, lambda q: inbox.put(("query", q))),
             s.declare_queryable(k.config, self._on_config),
+            s.declare_queryable(k.failure, self._on_failure_query),
             s.declare_subscriber(
                 k.result, lambda smp: inbox.put(("result", smp.payload.to_bytes()))
             ),
@@ -121,6 +133,13 @@ class MasterService:
         # answered at once from the callback thread: immutable bytes, no shared state
         with query:
             query.reply(query.key_expr, self._config_reply)
+
+    def _on_failure_query(self, query: zenoh.Query) -> None:
+        # acknowledged at once (the worker may be about to exit); judged in the loop
+        payload = query.payload
+        self.inbox.put(("failure", b"" if payload is None else payload.to_bytes()))
+        with query:
+            query.reply(query.key_expr, self._ack)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         worker = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -149,6 +168,9 @@ class MasterService:
                         interrupted = True
                         self.search.stop_reason = "interrupted"
                         break
+                    if self.failure is not None:
+                        self.search.stop_reason = "failed"
+                        break
                     self._step(timeout=0.02)
                     self.progress.update(
                         self.search, workers_alive=len(self.workers_seen - self.gone)
@@ -165,6 +187,8 @@ class MasterService:
             self.rundir.write_best(self.search.best())
         if interrupted:
             raise KeyboardInterrupt
+        if self.failure is not None:
+            raise RunFailed(f"{self.failure} (checkpoint in {self.out})")
         return result
 
     def _on_sigint(self, signum: int, frame: Any) -> None:
@@ -177,6 +201,9 @@ class MasterService:
         result["workers_lost"] = self.counters.workers_lost
         result["workers_seen"] = len(self.workers_seen)
         result["jobs_sent"] = self.counters.jobs_sent
+        result["failures"] = self.counters.failures
+        if self.failure is not None:
+            result["failure"] = self.failure
         result["run_id"] = self.keys.run_id
         return result
 
@@ -216,6 +243,9 @@ class MasterService:
             self.gone.discard(data)
         elif kind == "gone":
             self._on_worker_gone(data)
+            self._check_workers_can_run()
+        elif kind == "failure":
+            self._on_failure(data)
 
     def _drop(self, reason: str, err: Exception | str) -> None:
         self.counters.dropped_messages += 1
@@ -272,6 +302,47 @@ class MasterService:
         for entry in self.in_flight.values():
             if entry.worker == worker:
                 entry.deadline = deadline
+
+    def _on_failure(self, data: bytes) -> None:
+        try:
+            _, body = decode(data, self.keys.run_id, {"failure"})
+            worker, error = str(body["worker"]), str(body["error"])
+            job_id = None if body["job_id"] is None else int(body["job_id"])
+            attempt = None if body["attempt"] is None else int(body["attempt"])
+            genome_id = None if body["genome_id"] is None else int(body["genome_id"])
+        except (WireError, KeyError, TypeError, ValueError) as err:
+            self._drop("failure", err)
+            return
+        self.counters.failures += 1
+        event = {"type": "failure", "worker": worker, "job_id": job_id, "error": error}
+        self.search.events.append(event)
+        if job_id is None:
+            log.error("worker %s cannot run task %s: %s", worker, self.spec.task_name, error)
+            self.unable[worker] = error
+            self._check_workers_can_run()
+            return
+        log.error("job %d failed on worker %s: %s", job_id, worker, error)
+        entry = self.in_flight.get(job_id)
+        if entry is not None and entry.job.attempt == attempt:
+            del self.in_flight[job_id]
+            self.search.requeue(job_id)
+        # a retry is a new job of the same genome: count by genome
+        key = job_id if genome_id is None else genome_id
+        failures = self.job_failures[key] = self.job_failures.get(key, 0) + 1
+        if failures >= MAX_JOB_FAILURES and self.failure is None:
+            self.failure = (
+                f"the evaluation of genome {genome_id} failed {failures} times, last as job "
+                f"{job_id} on worker {worker}: {error}"
+            )
+
+    def _check_workers_can_run(self) -> None:
+        """Fail the run once every worker still there has said it cannot build the task."""
+        if not self.unable or self.failure is not None:
+            return
+        able = self.workers_seen - self.gone - set(self.unable)
+        if not able:
+            worker, error = next(iter(self.unable.items()))
+            self.failure = f"no worker can run task {self.spec.task_name} ({worker}: {error})"
 
     def _on_worker_gone(self, worker: str) -> None:
         self.gone.add(worker)

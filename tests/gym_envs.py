@@ -35,8 +35,13 @@ class Corridor(gym.Env):
 
 class NoSeed(Corridor):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self.x = float(np.random.default_rng().uniform(-0.05, 0.05))  # ignores the seed
+        self._rng = np.random.default_rng()  # ignores the seed
+        self.x = float(self._rng.uniform(-0.05, 0.05))
         return np.array([self.x], dtype=np.float32), {}
+
+    def step(self, action):
+        obs, _, out, truncated, info = super().step(action)
+        return obs, float(self._rng.random()), out, truncated, info
 
 
 gym.register(id="Corridor-v0", entry_point="gym_envs:Corridor")

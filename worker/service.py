@@ -6,6 +6,11 @@ reaches exactly one worker), and while evaluating polls a depth-1 ring channel f
 front of the job's epoch and base, between steps and without blocking: stopping uses the live
 front. A heartbeat at most every ``heartbeat_s`` keeps the job's lease alive. When the master
 goes away the worker keeps asking; Zenoh reconnects by itself when it comes back.
+
+Failures are the master's to judge, so the worker tells it (a ``failure`` query, answered with
+an ``ack``: delivered before the worker goes on or exits): a task this worker cannot build (a
+missing optional extra, say) ends the worker with a one-line error; a job that raises is
+reported and the worker takes the next one.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ class WorkerStats:
     dropped_messages: int = 0
     busy_s: float = 0.0
     started: float = 0.0
+    failed_jobs: int = 0
     first_job: float = 0.0  # perf_counter when the first job started evaluating
     last_job: float = 0.0  # ... and when the last one's result was sent
 
@@ -138,12 +144,17 @@ class Worker:
             return False
         spec = answer[1]
         try:
-            self._task = load_task_class(spec["task"])(spec["config"])
             self._stopping = Stopping.parse(spec["stopping"])
             self._seed = int(spec["config"]["seed"])
+            task_name, config = str(spec["task"]), spec["config"]
         except (BadInput, KeyError, TypeError, ValueError) as err:
             self._drop("config", err)
             return False
+        try:
+            self._task = load_task_class(task_name)(config)
+        except BadInput as err:  # this worker cannot run this task: say so and stop
+            self._report_failure(None, str(err))
+            raise BadInput(f"worker {self.worker_id} cannot run task {task_name}: {err}") from None
         self._spec = spec
         log.info("worker %s: task %s, stopping %s", self.worker_id, spec["task"], spec["stopping"])
         return True
@@ -192,18 +203,38 @@ class Worker:
             if last:
                 return self.stats.jobs
 
+    def _report_failure(self, job: Job | None, error: str) -> None:
+        """Tell the master, and wait for its ack (or the timeout) so the report is delivered."""
+        body = {
+            "worker": self.worker_id,
+            "job_id": None if job is None else job.job_id,
+            "attempt": None if job is None else job.attempt,
+            "genome_id": None if job is None else job.genome_id,
+            "error": error,
+        }
+        payload = encode("failure", self.keys.run_id, body)
+        if self._ask(self.keys.failure, frozenset({"ack"}), payload) is None:
+            log.warning("the master did not acknowledge the failure report")
+
     def _evaluate(self, job: Job) -> None:
         assert self._task is not None
         t0 = time.perf_counter()
-        result = evaluate(
-            self._task,
-            job,
-            self._seed,
-            self._stopping,
-            self._bar_source(job),
-            self.worker_id,
-            on_step=self._heartbeat(job),
-        )
+        try:
+            result = evaluate(
+                self._task,
+                job,
+                self._seed,
+                self._stopping,
+                self._bar_source(job),
+                self.worker_id,
+                on_step=self._heartbeat(job),
+            )
+        except Exception as exc:  # the task's code raised: the master decides what follows
+            error = f"{type(exc).__name__}: {' '.join(str(exc).split()) or 'no message'}"
+            log.error("job %d (genome %d) failed: %s", job.job_id, job.genome_id, error)
+            self.stats.failed_jobs += 1
+            self._report_failure(job, error)
+            return
         payload = encode("result", self.keys.run_id, result_to_wire(result))
         self.session.put(
             self.keys.result, payload, congestion_control=zenoh.CongestionControl.BLOCK

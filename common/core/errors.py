@@ -1,7 +1,13 @@
-"""Errors that mean "the user gave us something wrong": reported in one line, exit code 2."""
+"""Errors reported in one line: the user gave us something wrong (exit code 2), or a run cannot
+go on (exit code 1)."""
 
 from __future__ import annotations
 
 
 class BadInput(ValueError):
     """Invalid configuration, flag, task name or file. The message is the whole report."""
+
+
+class RunFailed(RuntimeError):
+    """A run that cannot go on: no worker can run its task, or a job fails on every attempt.
+    The checkpoint and summary are written; the message is the whole report (exit code 1)."""

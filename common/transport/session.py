@@ -53,6 +53,10 @@ class Keys:
     def config(self) -> str:
         return f"{self.prefix}/config"
 
+    @property
+    def failure(self) -> str:
+        return f"{self.prefix}/failure"
+
     def worker(self, worker_id: str) -> str:
         return f"{self.prefix}/workers/{worker_id}"
 

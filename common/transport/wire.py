@@ -7,7 +7,8 @@ integer map keys are allowed. :func:`decode` checks version, run id and kind and
 
 Kinds: ``hello`` (worker asks for a job), ``job``, ``idle`` (no job yet, ask again), ``done``
 (the run is over), ``result``, ``heartbeat`` (a worker is still on a job), ``front`` (the live
-bar set), ``config`` (the run's resolved config, for workers).
+bar set), ``config`` (the run's resolved config, for workers), ``failure`` (a worker cannot build
+the run's task, or a job raised), ``ack`` (the master has the failure).
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
 
 SCHEMA_VERSION = 2
-KINDS = frozenset({"hello", "job", "idle", "done", "result", "heartbeat", "front", "config"})
+KINDS = frozenset(
+    {"hello", "job", "idle", "done", "result", "heartbeat", "front", "config", "failure", "ack"}
+)
 _ND = "__nd__"
 
 

@@ -1,0 +1,73 @@
+"""A run that cannot go on says so and ends, instead of waiting forever (real processes)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from cli_runner import command, evo
+from evo_iupg.master.embedded import free_loopback_port
+
+pytestmark = pytest.mark.slow  # real master and worker processes
+
+HERE = Path(__file__).parent
+# a real interpreter in which gymnasium cannot be imported: a worker without the [gym] extra
+WORKER_WITHOUT_GYM = (
+    "import sys; sys.modules['gymnasium'] = None; "
+    "from evo_iupg.master.cli import worker_main; sys.argv[0] = 'evo-worker'; "
+    "sys.exit(worker_main())"
+)
+
+
+def test_worker_without_the_extra_says_so_and_the_master_ends(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    out = tmp_path / "run"
+    master = subprocess.Popen(
+        [*command("evo-master"), "gym", "--preset", "tiny", "--set", "env_id=CartPole-v1",
+         "--set", "reward_bounds=0,1", "--run-id", "nogym", "--listen", endpoint,
+         "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        worker = subprocess.run(
+            [sys.executable, "-c", WORKER_WITHOUT_GYM, "--run-id", "nogym", "--connect",
+             endpoint, "--id", "w-nogym"],
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        _, err = master.communicate(timeout=60)
+    finally:
+        master.kill()
+        master.wait()
+    assert worker.returncode == 2, worker.stderr
+    lines = worker.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot run task gym" in lines[0] and "[gym]" in lines[0]
+    assert master.returncode == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "no worker can run task gym" in last and "w-nogym" in last and "[gym]" in last
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "failed" and summary["failures"] == 1
+    assert (out / "checkpoint.pkl").exists()  # resumable once a worker that can run it exists
+
+
+def test_a_job_that_always_raises_ends_the_run_with_its_error(tmp_path):
+    out = tmp_path / "run"
+    res = evo(
+        "run", "failing_tasks:RaisingTask", "--preset", "tiny", "--workers", "2", "--quiet",
+        "--out", str(out), cwd=HERE, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 1, res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert (
+        "failed 3 times" in last
+        and "genome" in last
+        and "ZeroDivisionError: a bug in the task" in last
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "failed" and summary["failures"] >= 3
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert sum(e["type"] == "failure" for e in events) == summary["failures"]
+    # the workers' own error lines went to the run directory, not across the terminal
+    assert "a bug in the task" in (out / "workers.log").read_text()
