@@ -46,3 +46,20 @@ class NoSeed(Corridor):
 
 gym.register(id="Corridor-v0", entry_point="gym_envs:Corridor")
 gym.register(id="NoSeed-v0", entry_point="gym_envs:NoSeed")
+
+
+def corridor_task_class():
+    """The docs' example of a task of one's own: the gym task with its environment preset."""
+    from evo_iupg.common.tasks.gym import GymTask
+
+    class CorridorTask(GymTask):
+        name = "corridor"
+        presets = {  # noqa: RUF012 - as a user writes it
+            name: {**values, "env_id": "gym_envs:Corridor-v0", "reward_bounds": [0.0, 1.0]}
+            for name, values in GymTask.presets.items()
+        }
+
+    return CorridorTask
+
+
+CorridorTask = corridor_task_class()

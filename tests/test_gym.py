@@ -135,6 +135,28 @@ def test_own_environment_through_module_colon_id(tmp_path):
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["task"] == "gym"
 
 
+def test_own_task_subclass_with_its_environment_preset(tmp_path):
+    res = evo("run", "gym_envs:CorridorTask", "--preset", "tiny", "--workers", "0", "--quiet",
+              "--out", str(tmp_path / "run"), cwd=HERE)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["task"] == "gym_envs:CorridorTask" and summary["evaluations"] > 0
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["config"]["env_id"] == "gym_envs:Corridor-v0"  # from its own preset
+
+
+def test_make_keyword_tables_are_the_environments():
+    task = gym_task(
+        env_id="mo-mountaincarcontinuous-v0",
+        env_kwargs='[{"goal_velocity": 0.0}, {"goal_velocity": 0.02}]',
+        env_seeds="5,6",
+    )
+    assert task.environments == (0, 1)
+    assert task._env(1).unwrapped.goal_velocity == 0.02
+    assert task._instances == [({"goal_velocity": 0.0}, 5), ({"goal_velocity": 0.02}, 6)]
+    task.close()
+
+
 @pytest.mark.parametrize(
     ("sets", "needle"),
     [

@@ -216,7 +216,7 @@ class GymTask(Task):
             "population": 40,
             "steps_per_env": 200,
             "mutation_rate": 0.05,
-            "budget.wall_s": 600.0,
+            "budget.evaluations": 2000,
         },
         "tiny": {
             "population": 8,
@@ -283,7 +283,12 @@ class GymTask(Task):
         env = self._envs.get(env_id)
         if env is None:
             kwargs, _ = self._instances[env_id]
-            extra = {"render_mode": "rgb_array"} if self.visual else {}
+            extra = {}
+            if self.visual:
+                # off-screen frames only: no window, no sound device (SDL asks for both)
+                os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+                os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+                extra = {"render_mode": "rgb_array"}
             env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, **extra)
             self._envs[env_id] = env
         return env
