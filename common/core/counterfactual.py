@@ -26,99 +26,115 @@ HINDSIGHT = "hindsight"
 FLOOR = "floor"
 
 
-def first_dominated_in_order(
+def first_dominated_in_orders(
     task: Task,
     job: Job,
-    order: Sequence[int],
+    orders: Sequence[Sequence[int]],
     recorded: Mapping[int, Sequence[Sequence[float]]],
     extras: Mapping[int, Any],
     arrivals: Sequence[tuple[int, np.ndarray]],
-) -> tuple[int, int] | None:
+) -> list[tuple[int, int] | None]:
     """Where the evaluator's bound would first have been dominated had ``job`` visited its
-    environments in ``order``: the evaluator's own float operations, vectorised.
+    environments in each of ``orders``: the evaluator's own float operations, vectorised over
+    the orders, the environments and their steps at once.
 
     At step ``j`` of the environment at position ``p`` the hot loop's bound is
     ``(C_pk + (S_pjk + (t - j) Hmax_k) / t) / e``: ``S`` a running sum (``cumsum`` adds in the
-    same sequence, so every float is the one the loop computes) and ``C_p`` the other
-    environments' rows summed in training-set order (``add.accumulate`` is sequential too; the
-    current environment adds an exact 0.0). Then the quick reject, the unguarded test, and the
-    guard at the candidate steps only, as in :mod:`.evaluator`. The bar in force at the ``g``-th
-    step overall is the newest that had arrived by then.
+    same sequence, so every float is the one the loop computes; it does not depend on the
+    order) and ``C_p`` the other environments' rows summed in training-set order
+    (``add.accumulate`` is sequential too; the current environment adds an exact 0.0). Then the
+    quick reject, the unguarded test, and the guard at the candidate steps only, as in
+    :mod:`.evaluator`. The bar in force at the ``g``-th step overall is the newest that had
+    arrived by then.
     """
     hmax = np.array([float(h) for h in task.hmax])
     abs_hmax = np.abs(hmax)
     n_obj, t, e = len(hmax), task.steps_per_env, len(job.training_set)
-    n = len(order)
+    n_orders, n = len(orders), len(job.envs)
+    if not n_orders:
+        return []
     ops = t + e + 6
-    # every environment's contributions in this order's context (coupled objectives differ)
+    # every environment's contributions in each order's context (coupled objectives differ)
     if task.couples_environments:
-        done_extras = dict(job.known_extras)
-        h = np.empty((n, t, n_obj))
-        for p, env in enumerate(order):
-            steps = task.replay_contributions(
-                env, recorded[env], extras.get(env), job.training_set, done_extras
-            )
-            h[p] = np.asarray(steps, dtype=np.float64).reshape(t, n_obj)
-            if env in extras:
-                done_extras[env] = extras[env]
+        h = np.empty((n_orders, n, t, n_obj))
+        for o, order in enumerate(orders):
+            done_extras = dict(job.known_extras)
+            for p, env in enumerate(order):
+                steps = task.replay_contributions(
+                    env, recorded[env], extras.get(env), job.training_set, done_extras
+                )
+                h[o, p] = np.asarray(steps, dtype=np.float64).reshape(t, n_obj)
+                if env in extras:
+                    done_extras[env] = extras[env]
+        sums = np.cumsum(h, axis=2)  # (O, n, t, K)
     else:
-        h = np.asarray([recorded[env] for env in order], dtype=np.float64).reshape(n, t, n_obj)
-    sums = np.cumsum(h, axis=1)  # (n, t, K)
-    finished = sums[:, -1, :] / t  # env_value of each environment, by position
-    # rows[p, i]: what training environment i contributes to C while position p runs: its
-    # known value, its value once finished before p, Hmax while still to come, 0.0 (exact)
-    # while it runs itself
-    position = {env: p for p, env in enumerate(order)}
+        index = {env: i for i, env in enumerate(job.envs)}
+        own = np.asarray([recorded[env] for env in job.envs], dtype=np.float64)
+        own_sums = np.cumsum(own.reshape(n, t, n_obj), axis=1)  # once: a sum has no order
+        sums = own_sums[np.array([[index[env] for env in order] for order in orders])]
+    finished = sums[:, :, -1, :] / t  # (O, n, K): env_value of each environment, by position
+    # rows[o, p, i]: what training environment i contributes to C while position p runs in
+    # order o: its known value, its value once finished before p, Hmax while still to come,
+    # 0.0 (exact) while it runs itself
     simulated = np.array([env not in job.known for env in job.training_set])
-    pos = np.array([position.get(env, -1) for env in job.training_set])
+    at_position = [{env: p for p, env in enumerate(order)} for order in orders]
+    pos = np.array([[where.get(env, -1) for env in job.training_set] for where in at_position])
     known = np.array(
         [job.known.get(env, hmax) for env in job.training_set], dtype=np.float64
     ).reshape(e, n_obj)
-    running = np.arange(n)[:, None]
-    before = simulated[None, :] & (pos[None, :] < running)  # (n, e)
-    current = simulated[None, :] & (pos[None, :] == running)
-    later = simulated[None, :] & (pos[None, :] > running)
-    done_rows = finished[np.clip(pos, 0, None)][None, :, :]  # (1, e, K) by training env
-    rows = np.where(before[:, :, None], done_rows, known[None, :, :])
-    rows = np.where(later[:, :, None], hmax, rows)
-    rows = np.where(current[:, :, None], 0.0, rows)
-    sizes = np.abs(rows)
-    const = np.add.accumulate(rows, axis=1)[:, -1, :]  # (n, K), sequential as the loop adds
-    const_size = np.add.accumulate(sizes, axis=1)[:, -1, :]
-    remaining = (t - np.arange(1, t + 1))[None, :, None]
-    u = (const[:, None, :] + (sums + remaining * hmax) / t) / e  # (n, t, K)
-    flat = u.reshape(n * t, n_obj)
+    running = np.arange(n)[None, :, None]  # (1, n, 1)
+    placed = pos[:, None, :]  # (O, 1, e)
+    before = simulated & (placed < running)  # (O, n, e)
+    current = simulated & (placed == running)
+    later = simulated & (placed > running)
+    done_rows = np.take_along_axis(finished, np.clip(pos, 0, None)[:, :, None], axis=1)
+    rows = np.where(before[..., None], done_rows[:, None, :, :], known)  # (O, n, e, K)
+    rows = np.where(later[..., None], hmax, rows)
+    rows = np.where(current[..., None], 0.0, rows)
+    const = np.add.accumulate(rows, axis=2)[:, :, -1, :]  # (O, n, K), sequential as the loop
+    const_size = np.add.accumulate(np.abs(rows), axis=2)[:, :, -1, :]
+    remaining = (t - np.arange(1, t + 1))[None, None, :, None]
+    u = (const[:, :, None, :] + (sums + remaining * hmax) / t) / e  # (O, n, t, K)
+    flat = u.reshape(n_orders, n * t, n_obj)
     # the bar in force at each step overall (1-based global step g = p t + j + 1)
     versions = [(0, np.asarray(job.bar, dtype=np.float64).reshape(-1, n_obj))]
     versions += [(g, np.asarray(r, dtype=np.float64).reshape(-1, n_obj)) for g, r in arrivals]
     g = np.arange(1, n * t + 1)
     starts = np.array([start for start, _ in versions])
     which = np.searchsorted(starts, g, side="right") - 1
-    candidates = np.zeros(n * t, dtype=bool)
+    candidates = np.zeros((n_orders, n * t), dtype=bool)
     for v, (_, bar) in enumerate(versions):
         at = which == v
         if not bar.shape[0] or not at.any():
             continue
         col_max = bar.max(axis=0)
         may = (
-            np.all(flat < col_max, axis=1)
+            np.all(flat < col_max, axis=2)
             if job.rule == STRICT
-            else np.all(flat <= col_max, axis=1)
+            else np.all(flat <= col_max, axis=2)
         )
-        unguarded = dominates(bar[None, :, :], flat[:, None, :], job.rule).any(axis=1)
-        candidates |= at & may & unguarded
-    for index in np.flatnonzero(candidates):
-        p, j = divmod(int(index), t)
-        size = (const_size[p] + (np.abs(sums[p, j]) + (t - j - 1) * abs_hmax) / t) / e
-        guarded = np.array(
-            [
-                float(x) + accumulation_guard(float(m), ops)
-                for x, m in zip(u[p, j], size, strict=True)
-            ]
-        )
-        if any_dominates(versions[which[index]][1], guarded, job.rule):
-            return p, j + 1
-    return None
+        may &= at
+        o_idx, s_idx = np.nonzero(may)  # the unguarded test only where the quick one passed
+        if o_idx.size:
+            hit = dominates(bar[None, :, :], flat[o_idx, s_idx][:, None, :], job.rule).any(axis=1)
+            candidates[o_idx[hit], s_idx[hit]] = True
+    out: list[tuple[int, int] | None] = []
+    for o in range(n_orders):
+        found = None
+        for index in np.flatnonzero(candidates[o]):
+            p, j = divmod(int(index), t)
+            size = (const_size[o, p] + (np.abs(sums[o, p, j]) + (t - j - 1) * abs_hmax) / t) / e
+            guarded = np.array(
+                [
+                    float(x) + accumulation_guard(float(m), ops)
+                    for x, m in zip(u[o, p, j], size, strict=True)
+                ]
+            )
+            if any_dominates(versions[which[index]][1], guarded, job.rule):
+                found = (p, j + 1)
+                break
+        out.append(found)
+    return out
 
 
 def floor_steps(

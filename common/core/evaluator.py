@@ -35,7 +35,7 @@ from evo_iupg.common.core.bound import (
 from evo_iupg.common.core.counterfactual import (
     FLOOR,
     HINDSIGHT,
-    first_dominated_in_order,
+    first_dominated_in_orders,
     floor_steps,
 )
 from evo_iupg.common.core.dominance import STRICT, any_dominates
@@ -284,15 +284,13 @@ def costs_by_order(
     """What ws1bs1 would have simulated under each of ``job.orders``, under ``hindsight`` and
     at the ``floor`` (:mod:`evo_iupg.common.core.counterfactual`)."""
     t, n = task.steps_per_env, len(job.envs)
-
-    def cost(order: tuple[int, ...]) -> int:
-        where = first_dominated_in_order(task, job, order, recorded, extras, arrivals)
-        return variant_steps(n, t, where)["ws1bs1"]
-
-    costs = {name: cost(order) for name, order in job.orders.items()}
-    own = ascending_order(job.envs[::-1], {env: values[env] for env in job.envs})
-    known = [costs[name] for name, order in job.orders.items() if order == own]
-    costs[HINDSIGHT] = min([*(known or [cost(own)]), *costs.values()])
+    # hindsight's order: the candidate's own environments, weakest first
+    own = tuple(ascending_order(job.envs[::-1], {env: values[env] for env in job.envs}))
+    orders = list(dict.fromkeys([*(tuple(o) for o in job.orders.values()), own]))  # each once
+    where = first_dominated_in_orders(task, job, orders, recorded, extras, arrivals)
+    cost = {order: variant_steps(n, t, w)["ws1bs1"] for order, w in zip(orders, where, strict=True)}
+    costs = {name: cost[tuple(order)] for name, order in job.orders.items()}
+    costs[HINDSIGHT] = min(cost.values())
     bars = [job.bar, *(rows for _, rows in arrivals)]
     costs[FLOOR] = floor_steps(
         recorded, job.known, bars, task.hmax, t, len(job.training_set), job.rule
