@@ -9,15 +9,17 @@ one before it (its event-log offset comes with it).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import pickle
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, RunFailed
 
 SUMMARY = "summary.json"
 CONFIG = "config.json"
@@ -33,10 +35,14 @@ _MAGIC = b"evo-iupg checkpoint\n"
 def atomic_write_json(path: Path, data: Any) -> None:
     """Write via a temporary file and rename, so a reader never sees half a file."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(data, fh, indent=2, sort_keys=True, default=_jsonable)
-        fh.flush()
-        os.fsync(fh.fileno())
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2, sort_keys=True, default=_jsonable)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
 
 
@@ -69,32 +75,71 @@ def _usable_directory(path: Path, resume: bool) -> Path:
 
 
 class RunDir:
+    """The files of one run. A write that fails (a full disk, a vanished mount) ends the run
+    with :class:`RunFailed` naming the file; every later write is skipped, so the checkpoint
+    on disk stays the last good one and the run resumes from it once there is room."""
+
     def __init__(self, path: Path, resume: bool = False) -> None:
         self.path = _usable_directory(Path(path), resume)
+        self.failed: str | None = None
         try:
             self._events = open(self.path / EVENTS, "a", encoding="utf-8")  # noqa: SIM115
         except OSError as exc:
             raise BadInput(f"{self.path / EVENTS}: cannot write ({exc.strerror or exc})") from None
 
+    @contextlib.contextmanager
+    def _writing(self, name: str) -> Iterator[bool]:
+        """Yields whether to write at all; turns an OSError into RunFailed, once."""
+        if self.failed is not None:
+            yield False
+            return
+        try:
+            yield True
+        except OSError as exc:
+            kept = (
+                "the last good checkpoint is kept"
+                if (self.path / CHECKPOINT).exists()
+                else "no checkpoint was written yet"
+            )
+            self.failed = (
+                f"cannot write {self.path / name} ({exc.strerror or exc}); {kept}: make room, "
+                f"then evo run --resume {self.path}"
+            )
+            raise RunFailed(self.failed) from None
+
     def write_config(self, config: dict[str, Any]) -> None:
-        atomic_write_json(self.path / CONFIG, config)
+        with self._writing(CONFIG) as ok:
+            if ok:
+                atomic_write_json(self.path / CONFIG, config)
 
     def log(self, events: list[dict[str, Any]]) -> None:
-        for event in events:
-            self._events.write(json.dumps(event, default=_jsonable, sort_keys=True) + "\n")
+        with self._writing(EVENTS) as ok:
+            if ok:
+                for event in events:
+                    self._events.write(json.dumps(event, default=_jsonable, sort_keys=True) + "\n")
 
     def flush(self) -> None:
-        self._events.flush()
+        with self._writing(EVENTS) as ok:
+            if ok:
+                self._events.flush()
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         self.flush()
-        atomic_write_json(self.path / SUMMARY, summary)
+        with self._writing(SUMMARY) as ok:
+            if ok:
+                atomic_write_json(self.path / SUMMARY, summary)
 
     def write_best(self, best: list[dict[str, Any]]) -> None:
-        atomic_write_json(self.path / BEST, best)
+        with self._writing(BEST) as ok:
+            if ok:
+                atomic_write_json(self.path / BEST, best)
 
     def close(self) -> None:
-        self._events.close()
+        try:
+            self._events.close()
+        except OSError:  # the unwritable tail of a failed run: already reported
+            if self.failed is None:
+                raise
 
     def events_size(self) -> int:
         self.flush()
@@ -109,16 +154,23 @@ class RunDir:
 
     def write_checkpoint(self, state: dict[str, Any]) -> None:
         """Atomically write ``state`` (with its checksum); the previous checkpoint is kept."""
-        body = pickle.dumps({"schema": CHECKPOINT_SCHEMA, **state}, pickle.HIGHEST_PROTOCOL)
-        tmp = self.path / f".{CHECKPOINT}.tmp"
-        with open(tmp, "wb") as fh:
-            fh.write(_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
-            fh.flush()
-            os.fsync(fh.fileno())
-        current = self.path / CHECKPOINT
-        if current.exists():
-            os.replace(current, self.path / PREVIOUS_CHECKPOINT)
-        os.replace(tmp, current)
+        with self._writing(CHECKPOINT) as ok:
+            if not ok:
+                return
+            body = pickle.dumps({"schema": CHECKPOINT_SCHEMA, **state}, pickle.HIGHEST_PROTOCOL)
+            tmp = self.path / f".{CHECKPOINT}.tmp"
+            try:
+                with open(tmp, "wb") as fh:
+                    fh.write(_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            except OSError:
+                tmp.unlink(missing_ok=True)  # half a checkpoint only takes the room
+                raise
+            current = self.path / CHECKPOINT
+            if current.exists():
+                os.replace(current, self.path / PREVIOUS_CHECKPOINT)
+            os.replace(tmp, current)
 
 
 def read_json(path: Path) -> Any:

@@ -92,3 +92,48 @@ def test_checkpoints_that_are_both_unusable_give_one_line_and_exit_2(tmp_path):
     resumed = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
     assert resumed.returncode == 2
     assert resumed.stderr.count("\n") == 1 and "not a checkpoint" in resumed.stderr
+
+
+@pytest.fixture
+def small_filesystem(tmp_path):
+    """A 1 MiB tmpfs of our own (root only): a disk that fills up."""
+    import os
+    import shutil
+
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("needs root and mount for a small tmpfs")
+    made = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_full_disk_stops_the_run_in_one_line_and_it_resumes_after_room_is_made(
+    small_filesystem,
+):
+    filler = small_filesystem / "filler"
+    filler.write_bytes(b"\0" * (1024 - 40) * 1024)  # about 40 KiB left for the run
+    run_dir = small_filesystem / "run"
+    # quadruped: small checkpoints (a few KiB), often, so some are written before the disk fills
+    quad = ["run", "quadruped", "--preset", "tiny", "--workers", "0", "--quiet", "--seed", "2"]
+    quad += ["--set", "budget.evaluations=400", "--set", "checkpoint_s=0.1"]
+    res = evo(*quad, "--out", str(run_dir), timeout=120)
+    assert res.returncode == 1, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "No space left on device" in lines[0] and f"--resume {run_dir}" in lines[0]
+    assert not list(run_dir.glob(".*.tmp"))  # no half-written file left taking the room
+    filler.unlink()  # make room, then continue
+    again = evo("run", "--resume", str(run_dir), "--quiet", timeout=120)
+    assert again.returncode == 0, again.stderr
+    done = summary(run_dir)
+    assert done["stop_reason"] != "failed" and done["evaluations"] > 0
+    assert len(evaluation_events(run_dir)) == done["evaluations"]  # every evaluation once
