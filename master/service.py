@@ -70,10 +70,17 @@ class MasterService:
         spec: RunSpec,
         out: Path,
         keys: Keys,
-        config: zenoh.Config,
+        config: zenoh.Config | None,
         resume: bool = False,
         show_progress: bool = True,
+        session: zenoh.Session | None = None,
     ) -> None:
+        """``session``: an open session to serve the run on (a campaign serves its runs one
+        after another on one session); it stays open on :meth:`close`, which then only
+        undeclares what this run declared. Without it the service opens its own from
+        ``config`` and closes it."""
+        if (session is None) == (config is None):
+            raise ValueError("give exactly one of config and session")
         self.spec = spec
         self.keys = keys
         self.out = Path(out)
@@ -104,7 +111,8 @@ class MasterService:
         self._next_checkpoint = time.perf_counter() + self.checkpoint_s
         self._config_reply = encode("config", keys.run_id, spec.to_json())
         self._ack = encode("ack", keys.run_id, {})
-        self.session = open_session(config)
+        self._owns_session = session is None
+        self.session = open_session(config) if session is None else session
         self._declare()
 
     # ------------------------------------------------------------------ zenoh side
@@ -148,10 +156,28 @@ class MasterService:
 
     def close(self) -> None:
         try:
-            self.session.close()
+            if self._owns_session:
+                self.session.close()
+            else:  # the session goes on serving other runs: take this run's keys off it
+                for entity in [*self._entities, self._front_pub]:
+                    entity.undeclare()
+                self._drop_pending_queries()
         finally:
             self.rundir.close()
             self.task.close()
+
+    def _drop_pending_queries(self) -> None:
+        """Finish every job request still held (parked or in the inbox) without a reply: the
+        asker's get ends at once instead of at its timeout."""
+        while self.parked:
+            self.parked.popleft()[1].drop()
+        while True:
+            try:
+                kind, data = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "query":
+                data.drop()
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict[str, Any]:

@@ -11,6 +11,11 @@ Failures are the master's to judge, so the worker tells it (a ``failure`` query,
 an ``ack``: delivered before the worker goes on or exits): a task this worker cannot build (a
 missing optional extra, say) ends the worker with a one-line error; a job that raises is
 reported and the worker takes the next one.
+
+``evo-worker --campaign C`` follows a campaign (:class:`CampaignFollower`): on one session it
+asks the campaign master's ``current`` queryable which run is being served, serves that run
+with a :class:`Worker` until its master says "done" (or stops answering while the campaign has
+moved on), and asks again, until the campaign says it is finished.
 """
 
 from __future__ import annotations
@@ -29,9 +34,11 @@ from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import StepHook, evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.task import Task, load_task_class
-from evo_iupg.common.transport.session import Keys, open_session
+from evo_iupg.common.transport.session import CampaignKeys, Keys, open_session
 from evo_iupg.common.transport.wire import (
+    CampaignState,
     WireError,
+    campaign_state_from_wire,
     decode,
     encode,
     job_from_wire,
@@ -58,24 +65,53 @@ class WorkerStats:
         return self.last_job - self.first_job
 
 
+def default_worker_id() -> str:
+    return f"{socket.gethostname()}-{os.getpid()}"
+
+
+def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session:
+    """Open the client session, waiting for the master to come up if it is not yet (at most
+    ``max_idle_s``; 0: for ever)."""
+    give_up = time.monotonic() + max_idle_s if max_idle_s else None
+    delay = 0.05
+    while True:
+        try:
+            return open_session(config)
+        except BadInput:
+            if give_up is not None and time.monotonic() > give_up:
+                raise
+            time.sleep(delay)
+            delay = min(1.0, delay * 2)
+
+
 class Worker:
     def __init__(
         self,
         keys: Keys,
-        config: zenoh.Config,
+        config: zenoh.Config | None,
         worker_id: str | None = None,
         get_timeout_s: float = 10.0,
         heartbeat_s: float = 1.0,
         max_idle_s: float = 0.0,
         prefetch: bool = True,
+        session: zenoh.Session | None = None,
     ) -> None:
+        """``session``: an open session to work on (a campaign follower serves run after run
+        on one); it stays open on :meth:`close`, which then only undeclares this run's token
+        and subscriber. Without it the worker opens its own from ``config`` and closes it."""
+        if (session is None) == (config is None):
+            raise ValueError("give exactly one of config and session")
         self.keys = keys
         self.prefetch = prefetch
-        self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}"
+        self.worker_id = worker_id or default_worker_id()
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
         self.max_idle_s = max_idle_s
-        self.session = self._open(config)
+        self._owns_session = session is None
+        self.session = self._open(config) if session is None else session
+        #: why :meth:`run` returned: "done" (the master said so), "idle" (``max_idle_s``),
+        #: "max_jobs", or "left" (its ``leave`` callback said the run is no longer served)
+        self.ended = ""
         self.stats = WorkerStats(started=time.perf_counter())
         self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
         self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
@@ -84,22 +120,18 @@ class Worker:
 
     # ------------------------------------------------------------------ plumbing
     def _open(self, config: zenoh.Config) -> zenoh.Session:
-        """Open the client session, waiting for the master to come up if it is not yet."""
-        give_up = time.monotonic() + self.max_idle_s if self.max_idle_s else None
-        delay = 0.05
-        while True:
-            try:
-                return open_session(config)
-            except BadInput:
-                if give_up is not None and time.monotonic() > give_up:
-                    raise
-                time.sleep(delay)
-                delay = min(1.0, delay * 2)
+        return open_waiting(config, self.max_idle_s)
 
     def close(self) -> None:
-        if self._task is not None:
-            self._task.close()
-        self.session.close()
+        try:
+            if self._task is not None:
+                self._task.close()
+        finally:
+            if self._owns_session:
+                self.session.close()
+            else:
+                self._front.undeclare()
+                self._token.undeclare()
 
     def __enter__(self) -> Worker:
         return self
@@ -160,14 +192,20 @@ class Worker:
         return True
 
     # ---------------------------------------------------------------------- loop
-    def run(self, max_jobs: int = 0) -> int:
-        """Work until the master says the run is done (returns jobs evaluated)."""
+    def run(self, max_jobs: int = 0, leave: Callable[[], bool] | None = None) -> int:
+        """Work until the master says the run is done (returns jobs evaluated). ``leave`` is
+        asked whenever the run's master did not answer: True ends the loop (a campaign has
+        moved on to another run, whose master will never answer for this one)."""
         idle_since = time.perf_counter()
         backoff = 0.05
         prefetched: Any = None
         while True:
             if not self._ensure_task():
+                if leave is not None and leave():
+                    self.ended = "left"
+                    return self.stats.jobs
                 if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
+                    self.ended = "idle"
                     return self.stats.jobs
                 time.sleep(backoff)
                 backoff = min(1.0, backoff * 2)
@@ -178,8 +216,12 @@ class Worker:
             pending = prefetched if prefetched is not None else self._request(self.keys.next, hello)
             prefetched = None
             answer = self._receive(pending, REPLY_KINDS)
+            if answer is None and leave is not None and leave():
+                self.ended = "left"
+                return self.stats.jobs
             if answer is None or answer[0] == "idle":
                 if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
+                    self.ended = "idle"
                     return self.stats.jobs
                 if answer is None:
                     time.sleep(backoff)
@@ -188,6 +230,7 @@ class Worker:
             backoff = 0.05
             kind, body = answer
             if kind == "done":
+                self.ended = "done"
                 return self.stats.jobs
             assert self._task is not None
             try:
@@ -201,6 +244,7 @@ class Worker:
             self._evaluate(job)
             idle_since = time.perf_counter()
             if last:
+                self.ended = "max_jobs"
                 return self.stats.jobs
 
     def _report_failure(self, job: Job | None, error: str) -> None:
@@ -290,3 +334,133 @@ class Worker:
             return matrix
 
         return poll
+
+
+@dataclass
+class FollowStats(WorkerStats):
+    runs: int = 0  # runs of the campaign this worker joined
+
+    def add(self, run: WorkerStats) -> None:
+        self.jobs += run.jobs
+        self.dropped_messages += run.dropped_messages
+        self.busy_s += run.busy_s
+        self.failed_jobs += run.failed_jobs
+        if run.first_job and (not self.first_job or run.first_job < self.first_job):
+            self.first_job = run.first_job
+        self.last_job = max(self.last_job, run.last_job)
+
+
+class CampaignFollower:
+    """A worker that follows a campaign from run to run in one process and one session.
+
+    Each run is served by a :class:`Worker` on the shared session, re-targeted only by its
+    :class:`Keys`; between runs the follower asks ``current`` again. A run it saw end (by
+    master incarnation and run id) is not joined again, so the moment between a run's "done"
+    and the campaign naming the next one costs a poll, not a second pass. A run whose task this
+    worker cannot build is reported to that run's master (as a single-run worker does) and
+    skipped; the follower goes on with the next run.
+    """
+
+    def __init__(
+        self,
+        keys: CampaignKeys,
+        config: zenoh.Config,
+        worker_id: str | None = None,
+        max_idle_s: float = 0.0,
+        prefetch: bool = True,
+        get_timeout_s: float = 10.0,
+        poll_s: float = 0.2,
+    ) -> None:
+        self.keys = keys
+        self.worker_id = worker_id or default_worker_id()
+        self.max_idle_s = max_idle_s
+        self.prefetch = prefetch
+        self.get_timeout_s = get_timeout_s
+        self.poll_s = poll_s
+        self.session = open_waiting(config, max_idle_s)
+        self.stats = FollowStats(started=time.perf_counter())
+        self.served: list[str] = []  # run ids, in the order this worker joined them
+        self._hello = encode("hello", keys.campaign_id, {"worker": self.worker_id})
+        self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
+
+    def close(self) -> None:
+        self.session.close()
+
+    def __enter__(self) -> CampaignFollower:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def current(self) -> CampaignState | None:
+        """The campaign master's answer, or None when nobody answered."""
+        replies = self.session.get(
+            self.keys.current, payload=self._hello, timeout=self.get_timeout_s
+        )
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                _, body = decode(reply.ok.payload.to_bytes(), self.keys.campaign_id, {"current"})
+                return campaign_state_from_wire(body)
+            except WireError as err:
+                self.stats.dropped_messages += 1
+                log.warning("dropped campaign state: %s", err)
+        return None
+
+    def run(self) -> int:
+        """Serve runs until the campaign is finished (or ``max_idle_s`` without work); returns
+        the jobs evaluated over all runs."""
+        seen: set[tuple[str, str]] = set()  # (incarnation, run id) of runs seen to end
+        idle_since = time.perf_counter()
+        backoff = 0.05
+        while True:
+            state = self.current()
+            if state is not None and state.finished:
+                return self.stats.jobs
+            if state is None or state.run_id is None or (state.incarnation, state.run_id) in seen:
+                # no campaign master (yet, or again), or between runs
+                if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
+                    return self.stats.jobs
+                time.sleep(backoff if state is None else self.poll_s)
+                backoff = min(1.0, backoff * 2) if state is None else 0.05
+                continue
+            backoff = 0.05
+            ended = self._serve(state.run_id, state.position, state.total)
+            seen.add((state.incarnation, state.run_id))
+            if ended == "idle":  # max_idle_s passed inside the run
+                return self.stats.jobs
+            idle_since = time.perf_counter()
+
+    def _serve(self, run_id: str, position: int, total: int) -> str:
+        log.info("worker %s: run %s (%d/%d)", self.worker_id, run_id, position, total)
+
+        def leave() -> bool:
+            # the run's master is silent: leave only once the campaign names another run (or
+            # is finished); between runs, or with the campaign master away, it may come back
+            now = self.current()
+            return now is not None and (
+                now.finished or (now.run_id is not None and now.run_id != run_id)
+            )
+
+        worker = Worker(
+            Keys(run_id),
+            None,
+            self.worker_id,
+            get_timeout_s=self.get_timeout_s,
+            max_idle_s=self.max_idle_s,
+            prefetch=self.prefetch,
+            session=self.session,
+        )
+        self.stats.runs += 1
+        self.served.append(run_id)
+        try:
+            worker.run(leave=leave)
+            ended = worker.ended
+        except BadInput as err:  # reported to the run's master already; the next run may do
+            log.error("%s; skipping run %s", err, run_id)
+            ended = "unable"
+        finally:
+            worker.close()
+            self.stats.add(worker.stats)
+        return ended

@@ -5,6 +5,10 @@ Keys of run R: ``evo/R/next`` (the master's job queryable: workers pull), ``evo/
 set), ``evo/R/config`` (queryable: the run's resolved config), ``evo/R/workers/<id>``
 (liveliness tokens).
 
+Keys of campaign C: ``evo/campaign/C/current`` (the campaign master's queryable: which run is
+being served, or that the campaign is finished) and ``evo/campaign/C/workers/<id>`` (liveliness
+tokens of the workers following it). Its runs are ordinary runs with run ids ``C-1``, ``C-2``...
+
 A ``--zenoh-config`` file is loaded as is (TLS, user/password, access control pass through);
 explicit endpoints and the mode are then set on top, and multicast scouting is off unless the
 file turns it on, so nothing leaves the endpoints a user named.
@@ -63,6 +67,37 @@ class Keys:
     @property
     def workers(self) -> str:
         return f"{self.prefix}/workers/*"
+
+
+@dataclass(frozen=True)
+class CampaignKeys:
+    """The key space of a campaign: which of its runs is current, who follows it."""
+
+    campaign_id: str
+
+    def __post_init__(self) -> None:
+        bad = set("/*$?#") & set(self.campaign_id)
+        if not self.campaign_id or bad:
+            raise BadInput(f"campaign id {self.campaign_id!r}: must be non-empty without / * $ ? #")
+
+    @property
+    def prefix(self) -> str:
+        return f"evo/campaign/{self.campaign_id}"
+
+    @property
+    def current(self) -> str:
+        return f"{self.prefix}/current"
+
+    def worker(self, worker_id: str) -> str:
+        return f"{self.prefix}/workers/{worker_id}"
+
+    @property
+    def workers(self) -> str:
+        return f"{self.prefix}/workers/*"
+
+    def run_keys(self, index: int) -> Keys:
+        """The keys of the campaign's run number ``index`` (1-based)."""
+        return Keys(f"{self.campaign_id}-{index}")
 
 
 def session_config(

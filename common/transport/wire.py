@@ -8,11 +8,15 @@ integer map keys are allowed. :func:`decode` checks version, run id and kind and
 Kinds: ``hello`` (worker asks for a job), ``job``, ``idle`` (no job yet, ask again), ``done``
 (the run is over), ``result``, ``heartbeat`` (a worker is still on a job), ``front`` (the live
 bar set), ``config`` (the run's resolved config, for workers), ``failure`` (a worker cannot build
-the run's task, or a job raised), ``ack`` (the master has the failure).
+the run's task, or a job raised), ``ack`` (the master has the failure), ``current`` (a
+campaign master's answer to a worker's ``hello`` on the campaign's ``current`` key: the run being
+served, or that the campaign is finished; the envelope's ``run`` is then the campaign id).
+Adding a kind leaves every existing message as it was: the schema version stays.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
@@ -22,7 +26,19 @@ from evo_iupg.common.core.jobs import Job, Result, StopRecord
 
 SCHEMA_VERSION = 2
 KINDS = frozenset(
-    {"hello", "job", "idle", "done", "result", "heartbeat", "front", "config", "failure", "ack"}
+    {
+        "hello",
+        "job",
+        "idle",
+        "done",
+        "result",
+        "heartbeat",
+        "front",
+        "config",
+        "failure",
+        "ack",
+        "current",
+    }
 )
 _ND = "__nd__"
 
@@ -182,3 +198,47 @@ def result_from_wire(body: dict[str, Any]) -> Result:
         )
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None
+
+
+@dataclass(frozen=True)
+class CampaignState:
+    """What a campaign master says on ``current``: the run id being served (None between runs),
+    whether the campaign is finished, and the master's incarnation (a random id per process, so
+    that a worker tells a run served again by a restarted master from one it saw end)."""
+
+    run_id: str | None
+    finished: bool
+    incarnation: str
+    position: int = 0  # the run's number in the campaign (1-based; 0 between runs)
+    total: int = 0
+
+
+def campaign_state_to_wire(state: CampaignState) -> dict[str, Any]:
+    return {
+        "run_id": state.run_id,
+        "finished": state.finished,
+        "incarnation": state.incarnation,
+        "position": state.position,
+        "total": state.total,
+    }
+
+
+def campaign_state_from_wire(body: Any) -> CampaignState:
+    try:
+        run_id = body["run_id"]
+        if run_id is not None and (
+            not isinstance(run_id, str) or not run_id or set("/*$?#") & set(run_id)
+        ):
+            raise ValueError(f"bad run id {run_id!r}")
+        finished = body["finished"]
+        if not isinstance(finished, bool) or (finished and run_id is not None):
+            raise ValueError(f"finished {finished!r} with run {run_id!r}")
+        return CampaignState(
+            run_id=run_id,
+            finished=finished,
+            incarnation=str(body["incarnation"]),
+            position=int(body["position"]),
+            total=int(body["total"]),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise WireError(f"malformed campaign state ({type(exc).__name__}: {exc})") from None

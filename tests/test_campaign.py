@@ -1,0 +1,386 @@
+"""`evo campaign PLAN.toml` with the real console scripts: the plan's validation, the index and
+run directories, resume (skip finished runs, continue a killed one), and workers that follow a
+campaign from run to run in one process."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import signal
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from cli_runner import command, evo
+from evo_iupg.common.transport.wire import (
+    CampaignState,
+    WireError,
+    campaign_state_from_wire,
+    campaign_state_to_wire,
+    decode,
+    encode,
+)
+from evo_iupg.master.embedded import free_loopback_port
+
+TIMEOUT = 180  # seconds for any one command of these tests
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def index(out: Path) -> dict:
+    return json.loads((out / "campaign.json").read_text())
+
+
+def events(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
+
+
+def evaluations(run_dir: Path) -> list[dict]:
+    return [e for e in events(run_dir) if e["type"] == "evaluation"]
+
+
+def resumes(run_dir: Path) -> int:
+    return sum(1 for e in events(run_dir) if e["type"] == "resume")
+
+
+def files_state(root: Path) -> dict[str, tuple[int, str]]:
+    """Every file under ``root``: (mtime in ns, SHA-256 of its content)."""
+    return {
+        str(p.relative_to(root)): (p.stat().st_mtime_ns, hashlib.sha256(p.read_bytes()).hexdigest())
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+def one_error_line(result: subprocess.CompletedProcess) -> str:
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------ the plan
+GOOD_ENTRY = '[[runs]]\ntask = "symreg"\npreset = "tiny"\n'
+
+
+@pytest.mark.parametrize(
+    ("plan", "needle"),
+    [
+        ("seeds = [1]\nspeed = 3\n" + GOOD_ENTRY, "unknown key 'speed'"),
+        ("seeds = [1]\n" + GOOD_ENTRY + "sed = 3\n", "[[runs]] #1 (symreg): unknown key 'sed'"),
+        ('seeds = [1]\n[[runs]]\ntask = "quadrupd"\npreset = "tiny"\n', "unknown task 'quadrupd'"),
+        ('seeds = [1]\n[[runs]]\ntask = "quadruped"\npreset = "huge"\n', "unknown preset 'huge'"),
+        (
+            'seeds = [1]\n[[runs]]\ntask = "arm"\npreset = "tiny"\nset = { objectives = "112" }\n',
+            "config key 'objectives': '112'",
+        ),
+        (
+            'seeds = [1]\n[[runs]]\ntask = "arm"\npreset = "tiny"\nset = { objectivs = "111" }\n',
+            "unknown config key 'objectivs'",
+        ),
+        (
+            "seeds = [1]\n" + GOOD_ENTRY + "set = { budget = { evaluations = -1 } }\n",
+            "config key 'budget.evaluations': -1 is below the minimum",
+        ),
+        ("seeds = []\n" + GOOD_ENTRY, "seeds is empty"),
+        ("seeds = [1]\n" + GOOD_ENTRY + "seeds = []\n", "[[runs]] #1 (symreg): seeds is empty"),
+        (GOOD_ENTRY, "no seeds"),
+        ('seeds = [1]\nstopping = ["both", "fast"]\n' + GOOD_ENTRY, "stopping: 'fast'"),
+        ("seeds = [1]\nstopping = []\n" + GOOD_ENTRY, "stopping is empty"),
+        (
+            "seeds = [1]\n" + GOOD_ENTRY + GOOD_ENTRY + "seeds = [2, 1]\n",
+            "[[runs]] #2 (symreg): run symreg-tiny-s1-both is already in the plan",
+        ),
+        (
+            "seeds = [1]\n" + GOOD_ENTRY + GOOD_ENTRY + "set = { population = 40 }\n",
+            "is the same run as symreg-tiny-s1-both",  # the tiny preset's population is 40
+        ),
+        ("seeds = [1]\n" + GOOD_ENTRY + "set = { seed = 4 }\n", "the seed is chosen by seeds"),
+        ("seeds = [1]\n", "no [[runs]] entries"),
+        ("seeds = [1\n", "malformed plan"),
+    ],
+)
+def test_a_bad_plan_exits_2_with_one_line_naming_the_problem_and_runs_nothing(
+    tmp_path, plan, needle
+):
+    path = write(tmp_path / "plan.toml", plan)
+    out = tmp_path / "camp"
+    result = evo("campaign", str(path), "--out", str(out), "--workers", "0", timeout=TIMEOUT)
+    assert result.returncode == 2, result.stderr
+    line = one_error_line(result)
+    assert needle in line and str(path) in line, line
+    assert not out.exists()
+
+
+# ------------------------------------------------------------------- a finished campaign
+PLAN = """
+seeds = [1, 2]
+stopping = ["both"]
+[[runs]]
+task = "symreg"
+preset = "tiny"
+[[runs]]
+task = "quadruped"
+preset = "tiny"
+seeds = [1]
+stopping = ["both", "none"]
+set = { budget = { evaluations = 16 } }
+"""
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    root = tmp_path_factory.mktemp("campaign")
+    plan = write(root / "plan.toml", PLAN)
+    out = root / "camp"
+    args = ("campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet")
+    first = evo(*args, timeout=TIMEOUT)
+    assert first.returncode == 0, first.stderr
+    return plan, out, args, first
+
+
+def test_a_campaign_runs_every_entry_once_per_seed_and_stopping_and_indexes_them(finished):
+    plan, out, _, first = finished
+    data = index(out)
+    names = [r["name"] for r in data["runs"]]
+    assert names[:2] == ["symreg-tiny-s1-both", "symreg-tiny-s2-both"]
+    # the overrides are in the name as a short hash, the same for both stopping variants
+    q_both, q_none = names[2:]
+    assert q_both.startswith("quadruped-tiny-s1-both-") and q_none.startswith(
+        "quadruped-tiny-s1-none-"
+    )
+    assert q_both.rsplit("-", 1)[1] == q_none.rsplit("-", 1)[1] and len(names) == 4
+    assert (out / "plan.toml").read_bytes() == plan.read_bytes()
+    assert len(data["plan_sha256"]) == 64 and data["plan"]["seeds"] == [1, 2]
+    for run in data["runs"]:
+        run_dir = out / run["dir"]
+        assert run["dir"] == f"runs/{run['name']}" and run["status"] == "done", run
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert run["summary"] == summary
+        assert (summary["task"], summary["seed"], summary["stopping"]) == (
+            run["task"],
+            run["seed"],
+            run["stopping"],
+        )
+        assert len(evaluations(run_dir)) == summary["evaluations"] and resumes(run_dir) == 0
+    quadruped = data["runs"][2]
+    assert quadruped["set"] == {"budget.evaluations": 16}
+    assert quadruped["summary"]["evaluations"] == 16  # the override reached the run
+    assert data["runs"][0]["set"] == {}
+    assert first.stdout.strip().splitlines()[-1] == (
+        f"{out / 'campaign.json'}: 4 runs: 4 done, 0 failed"
+    )
+
+
+def test_running_the_same_command_again_skips_every_finished_run(finished):
+    _, out, args, _ = finished
+    before = files_state(out)
+    again = evo(*args, timeout=TIMEOUT)
+    assert again.returncode == 0, again.stderr
+    assert files_state(out) == before  # no run directory, summary or index touched
+    assert "4 runs: 4 done, 0 failed" in again.stdout
+
+
+def test_another_plan_against_the_campaign_directory_is_refused(finished, tmp_path):
+    plan, out, _, _ = finished
+    before = files_state(out)
+    other = write(
+        tmp_path / "plan.toml", plan.read_text().replace("seeds = [1, 2]", "seeds = [1, 3]")
+    )
+    result = evo("campaign", str(other), "--out", str(out), "--workers", "0", timeout=TIMEOUT)
+    assert result.returncode == 2
+    line = one_error_line(result)
+    assert "another plan" in line and "plan.seeds #2 is 3, it was 2" in line, line
+    assert files_state(out) == before
+
+
+def test_a_run_directory_without_a_checkpoint_is_started_afresh(tmp_path):
+    plan = write(tmp_path / "plan.toml", "seeds = [1, 2]\n" + GOOD_ENTRY)
+    out = tmp_path / "camp"
+    args = ("campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet")
+    assert evo(*args, timeout=TIMEOUT).returncode == 0
+    run_dir = out / "runs" / "symreg-tiny-s2-both"
+    whole = json.loads((run_dir / "summary.json").read_text())
+    # as if killed before its first checkpoint: running, a config and a torn log
+    data = index(out)
+    data["runs"][1].update(status="running", summary=None)
+    (out / "campaign.json").write_text(json.dumps(data))
+    for name in ("checkpoint.pkl", "checkpoint.prev.pkl", "summary.json", "best.json"):
+        (run_dir / name).unlink(missing_ok=True)
+    with open(run_dir / "events.jsonl", "a") as fh:
+        fh.write('{"type": "evaluation", "torn')
+    first_run = files_state(out / "runs" / "symreg-tiny-s1-both")
+    again = evo(*args, timeout=TIMEOUT)
+    assert again.returncode == 0, again.stderr
+    redone = json.loads((run_dir / "summary.json").read_text())
+    assert redone["front_history_sha256"] == whole["front_history_sha256"]
+    assert len(evaluations(run_dir)) == redone["evaluations"] == whole["evaluations"]
+    assert resumes(run_dir) == 0
+    assert [r["status"] for r in index(out)["runs"]] == ["done", "done"]
+    assert files_state(out / "runs" / "symreg-tiny-s1-both") == first_run
+
+
+def test_a_failed_run_is_recorded_and_the_campaign_goes_on(tmp_path):
+    # an odd population passes the config check but deterministic crowding refuses it at build
+    plan = write(
+        tmp_path / "plan.toml",
+        "seeds = [1]\n" + GOOD_ENTRY + "set = { population = 41 }\n" + GOOD_ENTRY,
+    )
+    out = tmp_path / "camp"
+    result = evo("campaign", str(plan), "--out", str(out), "--workers", "0", timeout=TIMEOUT)
+    assert result.returncode == 1, result.stderr
+    bad, good = index(out)["runs"]
+    assert bad["status"] == "failed" and "even" in bad["error"] and bad["summary"] is None
+    assert good["status"] == "done" and good["summary"]["success"] is True
+    # the campaign's progress: which run of how many, and how many are done
+    assert f"campaign camp: run 2/2 {good['name']} (starting; 0 done, 1 failed" in result.stderr
+    failed_lines = [line for line in result.stderr.splitlines() if "failed:" in line]
+    assert len(failed_lines) == 1 and bad["name"] in failed_lines[0], result.stderr
+    assert result.stdout.strip().splitlines()[-1].endswith("2 runs: 1 done, 1 failed")
+
+
+def test_the_campaign_state_message_round_trips_and_bad_ones_are_rejected():
+    state = CampaignState("c-2", False, "abc", 2, 5)
+    kind, body = decode(encode("current", "c", campaign_state_to_wire(state)), "c", {"current"})
+    assert kind == "current" and campaign_state_from_wire(body) == state
+    finished = CampaignState(None, True, "abc", 0, 5)
+    assert campaign_state_from_wire(campaign_state_to_wire(finished)) == finished
+    for bad in (
+        {**campaign_state_to_wire(state), "run_id": "a/b"},  # not a usable run id
+        {**campaign_state_to_wire(state), "finished": True},  # finished, yet a run
+        {**campaign_state_to_wire(state), "finished": "no"},
+        {"run_id": "c-1"},
+        ["c-1"],
+    ):
+        with pytest.raises(WireError, match="malformed campaign state"):
+            campaign_state_from_wire(bad)
+    with pytest.raises(WireError, match="run"):  # another campaign's message
+        decode(encode("current", "c", campaign_state_to_wire(state)), "d", {"current"})
+
+
+# ------------------------------------------------------------------------- kill and resume
+@pytest.mark.slow
+def test_a_killed_campaign_resumes_its_interrupted_run_and_runs_nothing_twice(tmp_path):
+    sets = "set = { generations = 40, checkpoint_s = 0.2 }\n"
+    plan = write(tmp_path / "plan.toml", "seeds = [1, 2]\n" + GOOD_ENTRY + sets)
+    out = tmp_path / "camp"
+    args = [*command("evo"), "campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            runs = (
+                sorted((out / "runs").glob("*/checkpoint.pkl")) if (out / "runs").exists() else []
+            )
+            if runs:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the campaign ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=10)
+    cut = index(out)
+    assert [r["status"] for r in cut["runs"]] == ["running", "pending"]
+    first = out / cut["runs"][0]["dir"]
+    assert not (first / "summary.json").exists()
+
+    again = evo(*args[1:], timeout=TIMEOUT)
+    assert again.returncode == 0, again.stderr
+    data = index(out)
+    assert [r["status"] for r in data["runs"]] == ["done", "done"]
+    second = out / data["runs"][1]["dir"]
+    assert resumes(first) == 1 and resumes(second) == 0
+    for run in data["runs"]:  # every evaluation logged exactly once
+        run_dir = out / run["dir"]
+        assert len(evaluations(run_dir)) == run["summary"]["evaluations"]
+    # the resumed run ends with the history of an uninterrupted one
+    whole = tmp_path / "whole"
+    single = evo(
+        "run", "symreg", "--preset", "tiny", "--seed", "1", "--workers", "0", "--quiet",
+        "--set", "generations=40", "--out", str(whole), timeout=TIMEOUT,
+    )  # fmt: skip
+    assert single.returncode == 0, single.stderr
+    uninterrupted = json.loads((whole / "summary.json").read_text())
+    assert (
+        data["runs"][0]["summary"]["front_history_sha256"]
+        == (uninterrupted["front_history_sha256"])
+    )
+
+
+# ------------------------------------------------------------------- workers that follow
+FOLLOW_PLAN = """
+seeds = [1]
+preset = "tiny"
+[[runs]]
+task = "symreg"
+[[runs]]
+task = "quadruped"
+set = { budget = { evaluations = 16 } }
+"""
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_one_remote_worker_follows_a_two_run_campaign_without_restarting(tmp_path):
+    plan = write(tmp_path / "plan.toml", FOLLOW_PLAN)
+    out = tmp_path / "remote"  # the campaign id defaults to the directory's name
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    # the worker comes first: it waits for the campaign to appear
+    worker = subprocess.Popen(
+        [*command("evo-worker"), "--campaign", "remote", "--connect", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        time.sleep(1.0)
+        assert worker.poll() is None
+        result = evo(
+            "campaign", str(plan), "--out", str(out), "--listen", endpoint, "--quiet",
+            timeout=TIMEOUT,
+        )  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        # told the campaign is finished, the worker leaves by itself
+        w_out, w_err = worker.communicate(timeout=30)
+    finally:
+        stop(worker)
+    assert worker.returncode == 0, w_err
+    data = index(out)
+    assert data["campaign_id"] == "remote"
+    assert [r["status"] for r in data["runs"]] == ["done", "done"]
+    assert [r["run_id"] for r in data["runs"]] == ["remote-1", "remote-2"]
+    # the same worker process (its id carries its pid) evaluated every job of both runs
+    me = f"{socket.gethostname()}-{worker.pid}"
+    for run in data["runs"]:
+        run_dir = out / run["dir"]
+        jobs = evaluations(run_dir)
+        assert jobs and {e["worker"] for e in jobs} == {me}, run["name"]
+        assert run["summary"]["workers_seen"] == 1 and run["summary"]["run_id"] == run["run_id"]
+    assert "in 2 runs (remote-1, remote-2)" in w_out, w_out
+
+
+@pytest.mark.slow
+def test_local_workers_serve_every_run_of_a_campaign(tmp_path):
+    plan = write(tmp_path / "plan.toml", FOLLOW_PLAN)
+    out = tmp_path / "local"
+    result = evo(
+        "campaign", str(plan), "--out", str(out), "--workers", "2", "--quiet", timeout=TIMEOUT
+    )
+    assert result.returncode == 0, result.stderr
+    data = index(out)
+    assert [r["status"] for r in data["runs"]] == ["done", "done"]
+    for run in data["runs"]:
+        workers = {e["worker"] for e in evaluations(out / run["dir"])}
+        assert workers and all(w.startswith(("local0-", "local1-")) for w in workers), workers
+        assert run["summary"]["workers_seen"] == 2
