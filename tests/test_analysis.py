@@ -1,9 +1,13 @@
-"""Across-run analysis: Fig. 5 / Table II on summaries with known cost curves; Fig. 7 on
-synthetic cost tables of known shape and on real tiny symreg pairs through `evo report`."""
+"""Across-run analysis: Table II / Fig. 5 / Fig. 6 on synthetic cost tables of known shape and
+on a campaign of real tiny quadruped runs through `evo report` (from events and from the
+compact cost files alone); Fig. 7 on synthetic cost tables of known shape and on real tiny
+symreg pairs through `evo report`."""
 
 from __future__ import annotations
 
 import json
+import math
+import shutil
 
 import numpy as np
 import pytest
@@ -11,80 +15,318 @@ from cli_runner import evo
 from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Stopping
 from evo_iupg.master.analysis import (
+    COST_FILE,
+    MIN_RUNS_AT_K,
+    SHAPING_KEYS,
     TABLE_KEYS,
+    RunCosts,
+    a2_call,
+    a2_interval,
     bootstrap_mean,
+    checked_shaping_table,
     checked_table,
+    column_means,
     cost_table,
+    curve_matrix,
+    fig6_fit,
     fig7_results,
     fig7_text,
+    group_tasks,
     load_cost_tables,
+    load_run_costs,
     mean_interval,
+    one_run_per_seed,
     pair_runs,
     poly_text,
+    polyfits,
+    resampled_means,
     sci,
-    shaping_costs,
-    write_aggregate,
+    shaping_curve,
+    student_t_quantile,
+    task_envs,
+    task_result,
+    write_cost_table,
     write_fig7,
 )
 from evo_iupg.master.run import build, resolve_spec
 
+# ------------------------------------------------- Table II / Fig. 5 / Fig. 6 (synthetic)
+K = np.arange(1, 13, dtype=float)
+# cumulative cost a2 k^2 + a1 k + a0; each curved set has runs whose own fit shows the wrong
+# sign (the interval over runs decides, not a run)
+CURVES = {
+    "quadratic": (35.0, 2000.0, 0.0),
+    "linear": (0.0, 3000.0, 0.0),
+    "concave": (-40.0, 4000.0, 0.0),
+}
+CALLS = {
+    "quadratic": "significantly positive",
+    "linear": "indistinguishable from 0",
+    "concave": "significantly negative",
+}
+N_RUNS = 12
+STOPS = {2: 9, 5: 10}  # these runs conquered only 9 and 10 of the 12 environments
 
-def summary(costs_by_variant, task="quadruped"):
-    n = len(next(iter(costs_by_variant.values())))
-    conquered = [
-        {"k": k + 1, "steps_by_variant": {v: costs_by_variant[v][k] for v in VARIANTS}}
-        for k in range(n)
-    ]
-    return {"task": task, "conquered": conquered}
+
+def noisy_runs(shape, n=N_RUNS, sigma=800.0, rng_seed=0, stops=STOPS):
+    """Cumulative costs per run: the exact shape plus seeded noise on every increment, cut
+    after the k each run conquered."""
+    rng = np.random.default_rng(rng_seed)
+    increments = np.diff(np.polyval(shape, K), prepend=0.0)
+    rows = []
+    for i in range(n):
+        row = np.cumsum(increments + rng.normal(0.0, sigma, len(K)))
+        rows.append([float(v) for v in row[: stops.get(i, len(K))]])
+    return rows
 
 
-def test_quadratic_and_linear_costs_are_recognised():
-    k = np.arange(1, 7, dtype=float)
-    quad, lin = 50 * k**2 + 10 * k, 30 * k + 5
+def shaping_table(seed, steps, cpu=None, stopping="both", task="quadruped", preset="medium",
+                  objectives=None, config=None, envs=None):  # fmt: skip
+    """A cost table of a Pareto-GA run as write_cost_table writes it."""
+    n = len(next(iter(steps.values())))
+    cfg = {"population": 40, "seed": seed, "checkpoint_s": 60.0, **(config or {})}
+    if objectives is not None:
+        cfg["objectives"] = objectives
+    table = {
+        "format": 1,
+        "kind": "shaping",
+        "task": task,
+        "preset": preset,
+        "objectives": objectives,
+        "seed": seed,
+        "stopping": stopping,
+        "variant": Stopping.parse(stopping).variant,
+        "config": cfg,
+        "success": n == 12,
+        "stop_reason": "success" if n == 12 else "budget.cpu_s",
+        "evaluations": 100 * n,
+        "steps_simulated": 0,
+        "cpu_s": 1.0,
+        "front_history_sha256": f"{seed:064d}",
+        "conquered": {
+            "k": list(range(1, n + 1)),
+            "evaluations": [10 * (i + 1) for i in range(n)],
+            "cpu_s": cpu if cpu is not None else [v / 1000 for v in steps["ws1bs1"]],
+            "steps": {v: list(steps[v]) for v in VARIANTS},
+        },
+        "envs_per_genome": envs,
+    }
+    return checked_shaping_table(table, f"seed {seed}")
+
+
+def synthetic_task(shapes, stopping="both", n=N_RUNS, **kw):
+    """RunCosts of ``n`` runs whose variants follow ``shapes`` (variant -> shape name)."""
+    rows = {v: noisy_runs(CURVES[shapes[v]], n) for v in VARIANTS}
+    return [
+        RunCosts(f"s{i + 1}", shaping_table(i + 1, {v: rows[v][i] for v in VARIANTS},
+                                            stopping=stopping, **kw))
+        for i in range(n)
+    ]  # fmt: skip
+
+
+def test_polyfits_are_np_polyfit_row_by_row_leaving_nan_out():
+    rng = np.random.default_rng(4)
+    ys = rng.normal(size=(6, 12)) + np.polyval((3.0, -2.0, 1.0), K)
+    ys[1, 9:] = np.nan
+    ys[2, [0, 5]] = np.nan
+    ys[3, 2:] = np.nan  # two points: no quadratic
+    got = polyfits(K, ys, 2)
+    for row, coefficients in zip(ys, got, strict=True):
+        keep = ~np.isnan(row)
+        if keep.sum() < 3:
+            assert np.all(np.isnan(coefficients))
+        else:
+            assert np.allclose(coefficients, np.polyfit(K[keep], row[keep], 2))
+    assert np.allclose(polyfits(K, ys[:1], 1)[0], np.polyfit(K, ys[0], 1))
+
+
+def test_resampled_means_leave_out_the_runs_that_did_not_get_that_far():
+    values = np.array([[1.0, 2.0, 3.0], [3.0, 4.0, np.nan]])
+    assert list(column_means(values)) == [2.0, 3.0, 3.0]
+    means = resampled_means(values, np.random.default_rng(0), resamples=400)
+    # a resample of run 0 twice, of run 1 twice, or of both: the third column is 3 or NaN
+    assert set(np.round(means[:, 0], 9)) == {1.0, 2.0, 3.0}
+    third = means[:, 2]
+    assert set(third[~np.isnan(third)]) == {3.0}
+    only_second = means[:, 0] == 3.0  # run 1 drawn twice: nobody reached k = 3
+    assert only_second.any() and np.all(np.isnan(third[only_second]))
+    # without NaN the resampled means are the means of the drawn rows
+    full = np.random.default_rng(1).normal(size=(5, 4))
+    idx = np.random.default_rng(7).integers(0, 5, size=(50, 5))
+    assert np.allclose(resampled_means(full, np.random.default_rng(7), 50), full[idx].mean(1))
+
+
+def test_student_t_quantiles():
+    table = {1: 12.7062, 2: 4.3027, 3: 3.1824, 4: 2.7764, 5: 2.5706, 9: 2.2622, 29: 2.0452}
+    for df, t in table.items():
+        assert student_t_quantile(0.975, df) == pytest.approx(t, rel=2e-3)
+    assert student_t_quantile(0.5, 7) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(CURVES))
+def test_the_quadratic_term_is_called_from_its_interval_over_runs(name):
+    shape = CURVES[name]
+    rows = noisy_runs(shape)
+    per_run = curve_matrix(rows)
+    assert np.isnan(per_run[2, 9:]).all() and not np.isnan(per_run[0]).any()
+    own = np.array([np.polyfit(K[: len(r)], r, 2)[0] for r in rows])
+    if name == "quadratic":
+        assert np.sum(own < 0) >= 1  # one run's fit alone would call it concave
+    if name == "concave":
+        assert np.sum(own > 0) >= 1
+    if name == "linear":
+        assert np.sum(own < 0) >= 3 and np.sum(own > 0) >= 3
+    c = shaping_curve("ws1bs1", "steps", [f"s{i}" for i in range(N_RUNS)], rows)
+    assert list(c.reached) == [12] * 9 + [11, 10, 10]
+    assert np.allclose(c.mean, column_means(per_run))
+    a2, a1, _ = c.quadratic.coefficients
+    assert a2 == pytest.approx(shape[0], abs=15.0) and a1 == pytest.approx(shape[1], rel=0.05)
+    assert c.a2.mean == pytest.approx(a2) and c.a2.lo < a2 < c.a2.hi
+    assert c.a2.lo < shape[0] < c.a2.hi  # the interval holds the true coefficient
+    assert c.call == CALLS[name] == a2_call(c.a2)
+    assert c.nonlinear_contribution == pytest.approx(a2 / (a1 + a2))
+    assert c.quadratic.r2 > 0.999 and c.linear.r2 <= c.quadratic.r2
+    # the band holds the mean and is narrower than the runs' spread
+    assert np.all(c.lo <= c.mean) and np.all(c.mean <= c.hi)
+    assert np.all(c.hi - c.lo <= np.nanmax(per_run, 0) - np.nanmin(per_run, 0) + 1e-9)
+
+
+def test_the_interval_of_a2_does_not_call_flat_costs_curved_too_often():
+    """With a2 = 0, few runs and noise, a 95 % interval should exclude 0 in about 5 % of
+    campaigns (the percentile interval of 2 runs does in about 45 %)."""
+    rng = np.random.default_rng(123)
+    for n in (2, 3, 6):
+        calls = 0
+        for _ in range(120):
+            per_run = np.cumsum(1000 + rng.normal(0, 300, size=(n, 12)), axis=1)
+            calls += a2_interval(K, per_run).excludes_zero()
+        assert calls / 120 <= 0.1, n
+
+
+def test_one_run_and_too_few_environments_are_not_called():
+    one = shaping_curve("ws1bs1", "steps", ["a"], noisy_runs(CURVES["quadratic"], n=1))
+    assert one.a2.n == 1 and math.isnan(one.a2.lo) and one.call == "undecided (one run)"
+    assert np.all(np.isnan(one.lo)) and len(one.k) == 12
+    short = shaping_curve("ws1bs1", "steps", ["a", "b"], [[1.0, 2.0], [2.0, 3.0]])
+    assert short.quadratic is None and short.call == "not fitted (k < 3)"
+    assert shaping_curve("ws1bs1", "steps", ["a"], [[]]) is None
+    # k that fewer than MIN_RUNS_AT_K runs conquered are not fitted
+    assert MIN_RUNS_AT_K == 2
+    tail = shaping_curve("ws1bs1", "steps", ["a", "b"], [[1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 5.0]])
+    assert list(tail.k) == [1.0, 2.0, 3.0] and list(tail.reached) == [2, 2, 2]
+
+
+def test_every_variant_gets_its_own_call_and_cpu_only_where_it_ran():
+    shapes = {"ws0bs0": "quadratic", "ws1bs0": "quadratic", "ws0bs1": "linear",
+              "ws1bs1": "concave"}  # fmt: skip
+    runs = synthetic_task(shapes, stopping="both")
+    runs += synthetic_task(shapes, stopping="none", n=4)  # seeds 1-4 again, without stopping
+    (group,) = group_tasks(runs)
+    r = task_result(group)
+    assert len(r.runs) == N_RUNS + 4 and len(r.seed_runs) == N_RUNS
+    assert "one run per seed" in " ".join(r.notes)
+    for v, shape in shapes.items():
+        assert r.curves[(v, "steps")].call == CALLS[shape]
+        assert len(r.curves[(v, "steps")].runs) == N_RUNS
+    assert sorted(v for v, m in r.curves if m == "cpu_s") == ["ws0bs0", "ws1bs1"]
+    assert len(r.curves[("ws1bs1", "cpu_s")].runs) == N_RUNS
+    assert len(r.curves[("ws0bs0", "cpu_s")].runs) == 4
+    from evo_iupg.master.analysis import Sources, shaping_text
+
+    text = shaping_text(Sources("test", runs, {}, len(runs)), [r], None, "evo report x")
+    assert "made by: evo report x" in text
+    assert (
+        "- quadruped: a2 is significantly positive for ws0bs0, ws1bs0; indistinguishable "
+        "from 0 for ws0bs1; significantly negative for ws1bs1." in text
+    )
+    rows = [line for line in text.splitlines() if line.startswith("| ws")]
+    assert len(rows) == 4 + 2  # steps: every variant; CPU: the two that ran
+    assert "| k | 1 | 2 | 3 | 4 | 5 | 6 | 7 | 8 | 9 | 10 | 11 | 12 |" in text
+    assert (
+        "| runs that conquered k | 12 | 12 | 12 | 12 | 12 | 12 | 12 | 12 | 12 | 11 | 10 | 10 |"
+        in text
+    )
+    assert poly_text(r.curves[("ws1bs1", "steps")].quadratic.coefficients, "k") in text
+
+
+def test_tasks_are_grouped_and_different_setups_are_never_pooled():
+    lin = {v: [1.0, 2.0, 3.0] for v in VARIANTS}
     runs = [
-        summary({"ws0bs0": quad * s, "ws1bs0": quad * s, "ws0bs1": lin * s, "ws1bs1": lin * s})
-        for s in (0.9, 1.1)
+        RunCosts("a1", shaping_table(1, lin, task="arm", objectives="111")),
+        RunCosts("q1", shaping_table(1, lin)),
+        RunCosts("q2", shaping_table(2, lin, config={"checkpoint_s": 5.0, "lease_s": 3.0})),
+        RunCosts("q3", shaping_table(3, lin, preset="small")),
+        RunCosts("a2", shaping_table(1, lin, task="arm", objectives="011")),
+        RunCosts("a3", shaping_table(2, lin, task="arm", objectives="111", stopping="none")),
     ]
-    costs = {c.variant: c for c in shaping_costs(runs)}
-    none, both = costs["ws0bs0"], costs["ws1bs1"]
-    assert np.allclose(none.mean_steps, quad) and np.allclose(both.mean_steps, lin)
-    assert none.quadratic.r2 == pytest.approx(1.0) and none.linear.r2 < 0.99
-    assert none.nonlinear_contribution == pytest.approx(50 / 60)
-    assert abs(both.nonlinear_contribution) < 1e-9 and both.linear.r2 == pytest.approx(1.0)
+    groups = group_tasks(runs)
+    assert [g.label for g in groups] == [
+        "quadruped (preset=medium)", "quadruped (preset=small)", "arm 011", "arm 111",
+    ]  # fmt: skip
+    assert [[r.name for r in g.runs] for g in groups] == [
+        ["q1", "q2"],
+        ["q3"],
+        ["a2"],
+        ["a1", "a3"],
+    ]
+    assert groups[0].notes == [
+        "quadruped: its runs differ in preset, so they are reported as 2 separate groups, "
+        "not pooled"
+    ]
+    assert groups[2].notes == []
+    mixed = [*runs, RunCosts("q4", shaping_table(4, lin, config={"population": 80}))]
+    labels = [g.label for g in group_tasks(mixed)]
+    assert "quadruped (population=80, preset=medium)" in labels
+    with pytest.raises(BadInput, match=r"quadruped \(preset=medium\): seed 1, stopping both given "
+                                       r"twice \(q1 and q9\)"):  # fmt: skip
+        group_tasks([*runs, RunCosts("q9", shaping_table(1, lin))])
 
 
-def test_only_the_environments_every_run_reached_are_pooled():
-    a = summary({v: [1.0, 2.0, 3.0, 4.0, 5.0] for v in VARIANTS})
-    b = summary({v: [2.0, 4.0, 6.0] for v in VARIANTS})
-    costs = shaping_costs([a, b])
-    assert list(costs[0].k) == [1.0, 2.0, 3.0]
-    assert np.allclose(costs[0].mean_steps, [1.5, 3.0, 4.5])
+def test_one_run_per_seed_keeps_the_one_that_got_furthest():
+    short = {v: [1.0, 2.0] for v in VARIANTS}
+    long = {v: [1.0, 2.0, 3.0] for v in VARIANTS}
+    runs = [
+        RunCosts("s1-none", shaping_table(1, long, stopping="none")),
+        RunCosts("s1-both", shaping_table(1, short)),
+        RunCosts("s2-none", shaping_table(2, long, stopping="none")),
+        RunCosts("s2-both", shaping_table(2, long)),
+    ]
+    assert [r.name for r in one_run_per_seed(runs)] == ["s1-none", "s2-both"]
 
 
-def test_bad_sets_of_runs_are_rejected(tmp_path):
-    with pytest.raises(BadInput, match="at least 3"):
-        shaping_costs([summary({v: [1.0, 2.0] for v in VARIANTS})])
-    for name, task in (("a", "quadruped"), ("b", "arm")):
-        (tmp_path / name).mkdir()
-        s = summary({v: [1.0, 2.0, 3.0] for v in VARIANTS}, task)
-        (tmp_path / name / "summary.json").write_text(json.dumps(s))
-    with pytest.raises(BadInput, match="different tasks"):
-        write_aggregate([tmp_path / "a", tmp_path / "b"], tmp_path / "out")
-    with pytest.raises(BadInput, match="no such file"):
-        write_aggregate([tmp_path / "missing"], tmp_path / "out")
-
-
-def test_the_aggregate_writes_its_table_and_figure(tmp_path):
-    k = np.arange(1, 6, dtype=float)
-    for i in range(2):
-        (tmp_path / f"r{i}").mkdir()
-        s = summary({v: list((i + 1) * k**2) for v in VARIANTS})
-        (tmp_path / f"r{i}" / "summary.json").write_text(json.dumps(s))
-    paths = write_aggregate([tmp_path / "r0", tmp_path / "r1"], tmp_path / "out")
-    assert (tmp_path / "out" / "table2.md").read_text().count("| ws") == 4
-    assert (tmp_path / "out" / "fig5.png").read_bytes()[:4] == b"\x89PNG"
-    assert len(paths) == 3
+def test_fig6_averages_runs_then_tasks_and_fits_both_models():
+    sizes = np.arange(1, 13)
+    shape = (-0.02, 0.8, 0.3)  # sublinear: the share evaluated falls as the set grows
+    exact = np.polyval(shape, sizes)
+    per_task = {
+        "quadruped": {int(n): float(v + 0.1) for n, v in zip(sizes, exact, strict=True)},
+        "arm 111": {int(n): float(v - 0.1) for n, v in zip(sizes, exact, strict=True)},
+        "arm 100": {1: 5.0},  # only at size 1
+    }
+    f = fig6_fit(per_task)
+    assert list(f.sizes) == list(range(1, 13)) and list(f.tasks) == [3] + [2] * 11
+    assert f.mean[0] == pytest.approx((exact[0] * 2 + 5.0) / 3)
+    assert np.allclose(f.mean[1:], exact[1:])
+    assert f.linear.r2 < f.quadratic.r2 < 1.0  # the size-1 outlier
+    g = fig6_fit({k: v for k, v in per_task.items() if k != "arm 100"})
+    assert np.allclose(g.quadratic.coefficients, shape) and g.quadratic.r2 == pytest.approx(1.0)
+    assert g.linear.r2 < 0.99
+    assert fig6_fit({"a": {1: 1.0, 2: 2.0}}).quadratic is None
+    # per task: each run's mean per genome, then the mean over runs (not pooled genomes)
+    lin = {v: [1.0, 2.0, 3.0] for v in VARIANTS}
+    envs1 = {"training_set_size": [1, 2], "genomes": [10, 30], "envs_started": [10, 60],
+             "envs_by_variant": {v: [10, 45] for v in VARIANTS}}  # fmt: skip
+    envs2 = {"training_set_size": [1, 2, 3], "genomes": [2, 2, 4], "envs_started": [2, 4, 8],
+             "envs_by_variant": None}  # fmt: skip
+    envs3 = {**envs2, "envs_started": [9, 9, 9]}
+    runs = [
+        RunCosts("a", shaping_table(1, lin, envs=envs1, stopping="none")),
+        RunCosts("b", shaping_table(2, lin, envs=envs2)),  # ran ws1bs1: its own counts
+        RunCosts("c", shaping_table(3, lin, envs=envs3, stopping="none")),  # no counterfactual
+    ]
+    assert task_envs(runs) == {1: (1.0, 2), 2: (1.75, 2), 3: (2.0, 1)}
 
 
 # ------------------------------------------------------------------- Fig. 7 (symreg)
@@ -401,3 +643,252 @@ def test_one_figure_per_depth_and_depth_7_by_default(tmp_path):
     assert sorted(p.name for p in paths)[:2] == ["fig7-d7.png", "fig7-d7.svg"]
     with pytest.raises(BadInput, match="--depth 6"):
         write_fig7([tmp_path], tmp_path / "out6", "evo report x", depth=6)
+
+
+# ------------------------------------------- cost files and campaigns of real tiny runs
+ROBOT_RUNS = [(seed, mode) for seed in (1, 2) for mode in ("none", "both")]
+
+
+@pytest.fixture(scope="module")
+def robot_runs(tmp_path_factory):
+    """Real quadruped runs: tiny preset (200 evaluations, so that both seeds conquer at least
+    4 environments; seed 1 conquers all 12), seeds 1 and 2, without and with stopping; each
+    with the cost.json write_cost_table makes."""
+    root = tmp_path_factory.mktemp("robots")
+    dirs = {}
+    for seed, mode in ROBOT_RUNS:
+        out = root / f"q-s{seed}-{mode}"
+        res = evo(
+            "run", "quadruped", "--preset", "tiny", "--workers", "0", "--deterministic",
+            "--seed", str(seed), "--stopping", mode, "--quiet", "--out", str(out),
+            "--set", "budget.evaluations=200",
+        )  # fmt: skip
+        assert res.returncode == 0, res.stderr
+        assert write_cost_table(out) == out / COST_FILE
+        dirs[(seed, mode)] = out
+    return dirs
+
+
+def read(path):
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
+    events = {}
+    for key, d in robot_runs.items():
+        table, summary = read(d / COST_FILE), read(d / "summary.json")
+        assert sorted(table) == sorted(SHAPING_KEYS)
+        assert table == load_run_costs(d)  # the file is what the events make, exactly
+        assert (table["task"], table["seed"], table["stopping"]) == ("quadruped", *key)
+        assert table["variant"] == Stopping.parse(key[1]).variant
+        assert table["objectives"] is None and table["preset"] == "tiny"
+        assert table["front_history_sha256"] == summary["front_history_sha256"]
+        assert table["success"] == summary["success"]
+        con = table["conquered"]
+        assert con["k"] == [c["k"] for c in summary["conquered"]]
+        for v in VARIANTS:
+            assert con["steps"][v] == [c["steps_by_variant"][v] for c in summary["conquered"]]
+        assert con["cpu_s"] == [round(c["cpu_s"], 3) for c in summary["conquered"]]
+        # Fig. 6's counts against the event log
+        rows = [json.loads(line) for line in (d / "events.jsonl").read_text().splitlines()]
+        genomes = [e for e in rows if e["type"] == "evaluation" and e["kind"] in ("init", "child")]
+        envs = table["envs_per_genome"]
+        assert sum(envs["genomes"]) == len(genomes)
+        assert sum(envs["envs_started"]) == sum(len(e["steps"]) for e in genomes)
+        assert envs["envs_by_variant"][table["variant"]] == envs["envs_started"]
+        assert envs["envs_by_variant"]["ws0bs0"] == [
+            sum(len(e["envs"]) for e in genomes if e["training_set_size"] == n)
+            for n in envs["training_set_size"]
+        ]
+        events[key] = envs
+    assert read(robot_runs[(1, "none")] / COST_FILE)["success"] is True
+    assert len(read(robot_runs[(2, "both")] / COST_FILE)["conquered"]["k"]) >= 4
+    # the counterfactual of the run without stopping is what the run with stopping evaluated
+    for seed in (1, 2):
+        none, both = events[(seed, "none")], events[(seed, "both")]
+        assert none["envs_by_variant"] == both["envs_by_variant"]
+        assert none["envs_by_variant"]["ws1bs1"] == both["envs_started"]
+    assert events[(1, "both")]["envs_started"] != events[(1, "none")]["envs_started"]
+
+
+def test_a_symreg_runs_cost_file_is_its_fig7_table(tiny_pairs):
+    _, dirs = tiny_pairs
+    path = write_cost_table(dirs[0])
+    assert read(path) == json.loads(json.dumps(cost_table(dirs[0])))
+    assert sorted(read(path)) == sorted(TABLE_KEYS)
+
+
+def make_campaign(root, runs, pending=1, keep_costs=True):
+    """A campaign directory as evo campaign writes it, holding copies of real run dirs."""
+    entries = []
+    for (seed, mode), src in runs.items():
+        name = f"quadruped-tiny-s{seed}-{mode}"
+        shutil.copytree(src, root / "runs" / name)
+        if not keep_costs:
+            (root / "runs" / name / COST_FILE).unlink()
+        entries.append({"name": name, "task": "quadruped", "preset": "tiny", "seed": seed,
+                        "stopping": mode, "set": {"budget.evaluations": 200},
+                        "dir": f"runs/{name}", "status": "done", "summary": None})  # fmt: skip
+    for i in range(pending):
+        entries.append({"name": f"quadruped-tiny-s{9 + i}-both", "task": "quadruped",
+                        "preset": "tiny", "seed": 9 + i, "stopping": "both", "set": {},
+                        "dir": f"runs/quadruped-tiny-s{9 + i}-both", "status": "pending",
+                        "summary": None})  # fmt: skip
+    index = {"plan": {"seeds": [1, 2]}, "plan_sha256": "c0ffee" * 10 + "abcd", "runs": entries}
+    (root / "campaign.json").write_text(json.dumps(index), encoding="utf-8")
+    return root
+
+
+def body(text):
+    return [line for line in text.splitlines() if not line.startswith("made by:")]
+
+
+@pytest.fixture(scope="module")
+def campaign_reports(robot_runs, tmp_path_factory):
+    """The report of a campaign whose runs have events but no cost.json yet, and of a copy
+    holding only summary.json + cost.json (the committed evidence)."""
+    root = tmp_path_factory.mktemp("campaign")
+    full = make_campaign(root / "full", robot_runs, keep_costs=False)
+    res = evo("report", str(full), timeout=300)
+    assert res.returncode == 0, res.stderr
+    compact = root / "compact"
+    shutil.copytree(full, compact, ignore=shutil.ignore_patterns("report"))
+    for run_dir in (compact / "runs").iterdir():
+        for name in list(p.name for p in run_dir.iterdir()):
+            if name not in ("summary.json", COST_FILE):
+                (run_dir / name).unlink()
+    res2 = evo("report", str(compact), "--out", str(root / "compact-report"), timeout=300)
+    assert res2.returncode == 0, res2.stderr
+    return full, compact, root / "compact-report", res, res2
+
+
+def test_the_campaign_report_from_cost_files_alone_equals_the_one_from_events(
+    campaign_reports, robot_runs
+):
+    full, compact, compact_out, res, res2 = campaign_reports
+    # the report wrote the missing cost files: the ones write_cost_table makes
+    for (seed, mode), src in robot_runs.items():
+        made = full / "runs" / f"quadruped-tiny-s{seed}-{mode}" / COST_FILE
+        assert read(made) == read(src / COST_FILE)
+    assert not any((compact / "runs").glob("*/events.jsonl"))
+    text = (full / "report" / "report.md").read_text(encoding="utf-8")
+    text2 = (compact_out / "report.md").read_text(encoding="utf-8")
+    assert text in res.stdout and text2 in res2.stdout
+    assert f"made by: evo report {full}" in text
+    assert f"made by: evo report {compact} --out {compact_out}" in text2
+    assert body(text) == body(text2)
+    for name in ("fig5-quadruped.svg", "fig6.svg"):
+        assert (compact_out / name).stat().st_size > 10_000
+
+
+def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_reports):
+    full, *_ = campaign_reports
+    out = full / "report"
+    text = (out / "report.md").read_text(encoding="utf-8")
+    lines = text.splitlines()
+    assert lines[0].startswith("# Cost of shaping per stopping variant")
+    assert "source: campaign campaign.json (plan_sha256 c0ffeec0ffeec0ff): 5 runs, 4 done" in text
+    assert "left out: 1 run not done yet (pending 1)" in text
+    assert "| quadruped | 4 | 2 | 50 % | both 1/2, none 1/2 |" in text
+    steps = text[text.index("Table II, cumulative steps") : text.index("Table II, cumulative CPU")]
+    cpu = text[text.index("Table II, cumulative CPU") : text.index("![Fig. 5: quadruped]")]
+    rows = [line for line in steps.splitlines() if line.startswith("| ws")]
+    assert [row.split(" ")[1] for row in rows] == list(VARIANTS)
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[1] == "2" and cells[2].startswith("k = 4 (2 runs): ")
+        assert " k^2 " in cells[5] and 0.0 <= float(cells[6]) <= 1.0
+        assert cells[9] in CALLS.values()
+    assert [line.split(" ")[1] for line in cpu.splitlines() if line.startswith("| ws")] == [
+        "ws0bs0", "ws1bs1",
+    ]  # fmt: skip
+    assert "| runs that conquered k | 2 | 2 | 2 | 2 | 1 |" in text
+    assert "the curves end at k = 4: fewer than 2 runs conquered more" in text
+    assert "- quadruped: a2 is " in text
+    assert "steps and Fig. 6: one run per seed (2 of 4 runs" in text
+    fig6 = text[text.index("## Fig. 6") :]
+    assert "| 1 | 1.000 (1 task) | 1.000 (2 runs) |" in fig6
+    assert "linear fit: " in fig6 and "quadratic fit: " in fig6 and "r^2 = " in fig6
+    for stem in ("fig5-quadruped", "fig6"):
+        assert (out / f"{stem}.png").read_bytes()[:4] == b"\x89PNG"
+        assert (out / f"{stem}.svg").read_text().rstrip().endswith("</svg>")
+        assert f"]({stem}.png)" in text
+
+
+def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tmp_path):
+    dirs = [robot_runs[k] for k in ROBOT_RUNS]
+    res = evo("report", *map(str, dirs), "--out", str(tmp_path / "out"), timeout=300)
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    assert "source: 4 run directories: 4 runs, 4 done and reported" in text
+    assert (tmp_path / "out" / dirs[0].name / "fig3.png").exists()
+    assert (tmp_path / "out" / "fig5-quadruped.png").exists()
+    # without their event logs: no figures of their own, the same tables from cost.json
+    bare = []
+    for d in dirs:
+        (tmp_path / "bare" / d.name).mkdir(parents=True)
+        for name in ("summary.json", "config.json", COST_FILE):
+            shutil.copy(d / name, tmp_path / "bare" / d.name / name)
+        bare.append(tmp_path / "bare" / d.name)
+    res2 = evo("report", *map(str, bare), "--out", str(tmp_path / "out2"), timeout=300)
+    assert res2.returncode == 0, res2.stderr
+    assert f"{bare[0]}: no events.jsonl, no figures of its own" in res2.stdout
+    text2 = (tmp_path / "out2" / "report.md").read_text(encoding="utf-8")
+    assert body(text) == body(text2)
+
+
+def test_a_campaign_of_symreg_and_robot_runs_gets_fig7_beside_table2(
+    robot_runs, tiny_pairs, tmp_path
+):
+    root = make_campaign(tmp_path / "c", {(1, "both"): robot_runs[(1, "both")]}, pending=0)
+    index = read(root / "campaign.json")
+    for d in tiny_pairs[1]:
+        shutil.copytree(d, root / "runs" / d.name)
+        index["runs"].append({"name": d.name, "dir": f"runs/{d.name}", "status": "done"})
+    (root / "campaign.json").write_text(json.dumps(index))
+    res = evo("report", str(root), timeout=300)
+    assert res.returncode == 0, res.stderr
+    text = (root / "report" / "report.md").read_text(encoding="utf-8")
+    assert "note: symreg: 4 runs, Fig. 7 in fig7.txt" in text
+    assert "## quadruped" in text and "undecided (one run)" in text
+    fig7 = (root / "report" / "fig7.txt").read_text(encoding="utf-8")
+    assert "exactness: all 2 pairs have equal front_history_sha256" in fig7
+    assert (root / "runs" / tiny_pairs[1][0].name / COST_FILE).exists()
+
+
+@pytest.mark.parametrize(
+    "case", ["not json", "no runs", "entry", "run dir missing", "none done", "foreign cost"]
+)
+def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
+    root = make_campaign(tmp_path / "c", {(1, "none"): robot_runs[(1, "none")]})
+    index = read(root / "campaign.json")
+    run_dir = root / "runs" / "quadruped-tiny-s1-none"
+    if case == "not json":
+        (root / "campaign.json").write_text('{"runs": [', encoding="utf-8")
+    elif case == "no runs":
+        (root / "campaign.json").write_text(json.dumps({"plan": {}}))
+    elif case == "entry":
+        index["runs"][0].pop("dir")
+        (root / "campaign.json").write_text(json.dumps(index))
+    elif case == "run dir missing":
+        shutil.rmtree(run_dir)
+    elif case == "none done":
+        index["runs"][0]["status"] = "running"
+        (root / "campaign.json").write_text(json.dumps(index))
+    elif case == "foreign cost":
+        shutil.copy(robot_runs[(2, "none")] / COST_FILE, run_dir / COST_FILE)
+        (run_dir / "events.jsonl").unlink()
+    needle = {
+        "not json": "campaign.json: unreadable (JSONDecodeError",
+        "no runs": "campaign.json: not a campaign index (no runs list)",
+        "entry": "campaign.json: run 1 is not an object with a name and a dir",
+        "run dir missing": "quadruped-tiny-s1-none: run directory missing (run "
+        "quadruped-tiny-s1-none is done in",
+        "none done": "campaign.json: no run is done yet (pending 1, running 1)",
+        "foreign cost": "cost.json: its front_history_sha256 is not summary.json's",
+    }[case]
+    res = evo("report", str(root), timeout=120)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert "Traceback" not in res.stderr and not (root / "report").exists()
