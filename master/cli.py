@@ -168,6 +168,67 @@ def _print_result(out_dir: Path, result: dict) -> None:
     )
 
 
+@app.command()
+def campaign(
+    plan: Annotated[Path, typer.Argument(help="the plan (TOML): tasks, presets, seeds, ...")],
+    out: Annotated[
+        Path | None, typer.Option(help="campaign directory (default campaign-<plan stem>)")
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(min=0, help="local worker processes (default 3, with --listen 0); 0: serial"),
+    ] = None,
+    deterministic: Annotated[
+        bool,
+        typer.Option(help="serial synchronous mode of the exactness invariant (= --workers 0)"),
+    ] = False,
+    listen: Annotated[
+        list[str] | None,
+        typer.Option(help="serve the runs to evo-worker --campaign processes on this endpoint"),
+    ] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option(help="endpoint to connect to (a router)")
+    ] = None,
+    zenoh_config: ZenohConfigOpt = None,
+    mode: Annotated[str, typer.Option(help="zenoh mode: peer or router")] = "peer",
+    lease_ms: LeaseOpt = None,
+    campaign_id: Annotated[
+        str | None,
+        typer.Option(help="the id workers follow (default: the campaign directory's name)"),
+    ] = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Run every run of a plan into one campaign directory; run it again to resume."""
+    from evo_iupg.master.campaign import Serving, default_out_dir, read_plan, run_campaign
+
+    distributed = bool(listen or connect or zenoh_config is not None)
+    if deterministic and (workers or distributed):
+        raise BadInput(
+            "--deterministic runs serially: it cannot be combined with --workers N > 0, "
+            "--listen, --connect or --zenoh-config"
+        )
+    if mode not in ("peer", "router"):
+        raise BadInput(f"--mode {mode!r}: must be peer or router")
+    local = 0 if deterministic else (workers if workers is not None else (0 if distributed else 3))
+    parsed = read_plan(plan)  # the whole plan is validated before anything runs
+    serving = None
+    if distributed or local > 0:
+        serving = Serving(
+            tuple(listen or ()), tuple(connect or ()), zenoh_config, mode, lease_ms, local
+        )
+    outcome = run_campaign(
+        parsed, out or default_out_dir(plan), campaign_id, serving, show_progress=not quiet
+    )
+    for name, error in outcome.failed:
+        print(f"evo: run {name} failed: {error}", file=sys.stderr)
+    print(
+        f"{outcome.index_path}: {outcome.total} runs: {outcome.done} done, "
+        f"{len(outcome.failed)} failed"
+    )
+    if outcome.failed:
+        raise typer.Exit(1)
+
+
 def master(
     task: TaskArg,
     run_id: Annotated[str, typer.Option(help="run id: the key space evo/<run-id>/...")],
@@ -229,7 +290,13 @@ def worker(
     connect: Annotated[
         list[str], typer.Option(help="master endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
     ],
-    run_id: Annotated[str, typer.Option(help="run id of the master")] = "default",
+    run_id: Annotated[
+        str | None, typer.Option(help="run id of the master (default: default)")
+    ] = None,
+    campaign: Annotated[
+        str | None,
+        typer.Option(help="follow this evo campaign's runs one after another, instead of one run"),
+    ] = None,
     zenoh_config: ZenohConfigOpt = None,
     worker_id: Annotated[str | None, typer.Option("--id", help="worker id")] = None,
     max_idle_s: Annotated[
@@ -241,20 +308,36 @@ def worker(
     ] = True,
     verbose: Annotated[bool, typer.Option(help="log each message problem")] = False,
 ) -> None:
-    """Evaluate jobs of a running evo-master until it says the run is done."""
+    """Evaluate jobs of a running evo-master until it says the run is done (with --campaign:
+    of each run of an evo campaign in turn, until the campaign is finished)."""
     import logging
     import time
 
-    from evo_iupg.common.transport.session import Keys, session_config
-    from evo_iupg.worker.service import Worker
+    from evo_iupg.common.transport.session import CampaignKeys, Keys, session_config
+    from evo_iupg.worker.service import CampaignFollower, Worker
 
     logging.basicConfig(
         level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s"
     )
-    keys = Keys(run_id)
+    if campaign is not None and run_id is not None:
+        raise BadInput("give --run-id (one run) or --campaign (its runs in turn), not both")
     config = session_config(
         "client", listen=[], connect=connect, config_file=zenoh_config, lease_ms=lease_ms
     )
+    if campaign is not None:
+        campaign_keys = CampaignKeys(campaign)
+        with CampaignFollower(
+            campaign_keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch
+        ) as f:
+            jobs = f.run()
+            wall = time.perf_counter() - f.stats.started
+            print(
+                f"worker {f.worker_id}: campaign {campaign}: {jobs} jobs in {f.stats.runs} runs "
+                f"({', '.join(f.served) or 'none'}), busy {f.stats.busy_s:.3f} s "
+                f"({wall:.1f} s up), dropped messages {f.stats.dropped_messages}"
+            )
+        return
+    keys = Keys(run_id or "default")
     with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch) as w:
         jobs = w.run()
         wall = time.perf_counter() - w.stats.started
@@ -314,62 +397,88 @@ def replay(
 @app.command()
 def report(
     run_dirs: Annotated[
-        list[Path], typer.Argument(help="run directories, or symreg cost tables (files, dirs)")
+        list[Path],
+        typer.Argument(help="run directories, a campaign directory, or symreg cost tables"),
     ],
     out: Annotated[
-        Path | None, typer.Option(help="output directory (default RUN_DIR/report)")
+        Path | None,
+        typer.Option(help="output directory (default RUN_DIR/report, CAMPAIGN_DIR/report)"),
     ] = None,
     depth: Annotated[
         int | None, typer.Option(help="symreg target depth of fig7.png (default 7, else deepest)")
     ] = None,
 ) -> None:
-    """Figures (PNG, SVG) and a text summary of each run; with several runs of one task also
-    the cost of shaping per stopping variant across them (Fig. 5, Table II). Symreg runs and
-    cost tables (bench/symreg_paper.py's, or a directory of them) get Fig. 7 instead: the cost
-    per generation with and without stopping over seeds, fits, intervals, history hashes."""
+    """Figures (PNG, SVG) and a text summary of each run; with several robot runs, or a
+    campaign directory (campaign.json), the cost of shaping per task and stopping variant
+    across them: report.md with Table II and the success rates, Fig. 5 per task, Fig. 6 (from
+    each run's summary.json and cost.json, or its events; a missing cost.json is written).
+    Symreg runs and cost tables (bench/symreg_paper.py's, or a directory of them) get Fig. 7:
+    the cost per generation with and without stopping over seeds, fits, intervals, hashes."""
     import shlex
 
-    from evo_iupg.master.analysis import is_cost_source, is_run_dir, write_aggregate, write_fig7
+    from evo_iupg.master.analysis import (
+        is_campaign_dir,
+        is_cost_source,
+        is_run_dir,
+        write_campaign_report,
+        write_fig7,
+        write_runs_report,
+    )
     from evo_iupg.master.report import write_report
+    from evo_iupg.master.rundir import EVENTS
 
-    fig7 = [is_cost_source(p) for p in run_dirs]
-    if any(fig7) and not all(fig7):
-        other = next(p for p, f in zip(run_dirs, fig7, strict=True) if not f)
-        if not other.exists():
-            raise BadInput(f"{other}: no such file or directory")
-        raise BadInput(
-            f"{other}: not a symreg run or cost table; Fig. 7 cannot pool it with the others"
-        )
-    runs = [p for p in run_dirs if not any(fig7) or is_run_dir(p)]
-    # Fig. 7 needs pairs: several symreg runs, or cost tables; one symreg run gets its report
-    do_fig7 = any(fig7) and (len(run_dirs) > 1 or len(runs) < len(run_dirs))
-    if depth is not None and not do_fig7:
-        raise BadInput("--depth applies to Fig. 7: give several symreg runs or cost tables")
-    for run_dir in runs:
-        target = out / run_dir.name if out is not None and len(run_dirs) > 1 else out
-        for path in write_report(run_dir, target):
-            print(path)
-    if do_fig7:
-        command = shlex.join(
-            ["evo", "report", *map(str, run_dirs)]
-            + (["--depth", str(depth)] if depth is not None else [])
-            + (["--out", str(out)] if out is not None else [])
-        )
-        text, paths, results = write_fig7(run_dirs, out or Path("report"), command, depth)
+    command = shlex.join(
+        ["evo", "report", *map(str, run_dirs)]
+        + (["--depth", str(depth)] if depth is not None else [])
+        + (["--out", str(out)] if out is not None else [])
+    )
+    campaigns = [p for p in run_dirs if is_campaign_dir(p)]
+    fig7_results = []
+    if campaigns:
+        if len(run_dirs) > 1:
+            raise BadInput(f"{campaigns[0]}: a campaign directory is reported on its own")
+        text, paths, fig7_results = write_campaign_report(campaigns[0], out, command, depth)
         print(text, end="")
         for path in paths:
             print(path)
-        bad = [f"depth {r.depth} seed {p.seed}" for r in results for p in r.mismatches]
-        if bad:
-            print(
-                f"evo: exactness check failed: front_history_sha256 differs with and without "
-                f"stopping for {', '.join(bad)}",
-                file=sys.stderr,
+    else:
+        fig7 = [is_cost_source(p) for p in run_dirs]
+        if any(fig7) and not all(fig7):
+            other = next(p for p, f in zip(run_dirs, fig7, strict=True) if not f)
+            if not other.exists():
+                raise BadInput(f"{other}: no such file or directory")
+            raise BadInput(
+                f"{other}: not a symreg run or cost table; Fig. 7 cannot pool it with the others"
             )
-            raise typer.Exit(1)
-    elif len(run_dirs) > 1:
-        for path in write_aggregate(run_dirs, out or Path("report")):
+        runs = [p for p in run_dirs if not any(fig7) or is_run_dir(p)]
+        # Fig. 7 needs pairs: several symreg runs, or cost tables; one symreg run gets its report
+        do_fig7 = any(fig7) and (len(run_dirs) > 1 or len(runs) < len(run_dirs))
+        if depth is not None and not do_fig7:
+            raise BadInput("--depth applies to Fig. 7: give several symreg runs or cost tables")
+        for run_dir in runs:
+            if len(run_dirs) > 1 and run_dir.is_dir() and not (run_dir / EVENTS).exists():
+                print(f"{run_dir}: no {EVENTS}, no figures of its own (its cost.json is used)")
+                continue
+            target = out / run_dir.name if out is not None and len(run_dirs) > 1 else out
+            for path in write_report(run_dir, target):
+                print(path)
+        if do_fig7:
+            text, paths, fig7_results = write_fig7(run_dirs, out or Path("report"), command, depth)
+        elif len(run_dirs) > 1:
+            text, paths, _ = write_runs_report(run_dirs, out or Path("report"), command)
+        else:
+            return
+        print(text, end="")
+        for path in paths:
             print(path)
+    bad = [f"depth {r.depth} seed {p.seed}" for r in fig7_results for p in r.mismatches]
+    if bad:
+        print(
+            f"evo: exactness check failed: front_history_sha256 differs with and without "
+            f"stopping for {', '.join(bad)}",
+            file=sys.stderr,
+        )
+        raise typer.Exit(1)
 
 
 @app.command("config")
@@ -436,6 +545,36 @@ def bench(
             f"{figures['evaluator_steps_per_s']:.0f} steps/s, "
             f"cost ratio {figures['cost_ratio']:.2f}"
         )
+
+
+def router(
+    listen: Annotated[
+        list[str], typer.Option(help="endpoint this site's workers connect to (repeatable)")
+    ],
+    connect: Annotated[
+        list[str], typer.Option(help="the master's (or its site's router's) endpoint (repeatable)")
+    ],
+    zenoh_config: ZenohConfigOpt = None,
+    lease_ms: LeaseOpt = None,
+) -> None:
+    """Route a second site's workers to the master: a Zenoh router, stateless (Ctrl-C stops it)."""
+    from evo_iupg.common.transport.router import serve
+    from evo_iupg.common.transport.session import session_config
+
+    served = serve(session_config("router", listen, connect, zenoh_config, lease_ms))
+    print(f"router: served {served:.1f} s")
+
+
+app.command("router")(router)
+router_app = typer.Typer(
+    add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
+)
+router_app.command()(router)
+
+
+def router_main() -> int:
+    """Entry point of ``evo-router``."""
+    return run_typer_app(router_app, "evo-router")
 
 
 def main(argv: list[str] | None = None) -> int:

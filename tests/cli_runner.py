@@ -14,6 +14,7 @@ _FALLBACK = {
         "import sys; from evo_iupg.master.cli import master_main; sys.exit(master_main())",
     ],
     "evo-worker": [sys.executable, "-m", "evo_iupg.master.cli", "worker"],
+    "evo-router": [sys.executable, "-m", "evo_iupg.master.cli", "router"],
 }
 
 

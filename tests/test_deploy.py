@@ -16,7 +16,7 @@ import typer
 import yaml
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, session_config
-from evo_iupg.master.cli import master_app, worker_app
+from evo_iupg.master.cli import master_app, router_app, worker_app
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.service import MasterService
@@ -125,7 +125,7 @@ def documented_commands() -> list[str]:
     text = (ROOT / "docs" / "deploy.md").read_text()
     return [
         " ".join(line.split())
-        for line in re.findall(r"^\s*(evo-(?:master|worker) .+)$", text, re.M)
+        for line in re.findall(r"^\s*(evo-(?:master|worker|router) .+)$", text, re.M)
     ]
 
 
@@ -143,6 +143,23 @@ def test_compose_file_parses_and_runs_the_documented_commands():
         program, *args = argv
         app = {"evo-master": master_app, "evo-worker": worker_app}[program]
         typer.main.get_command(app).make_context(program, list(args))
+
+
+def test_second_site_compose_file_runs_a_router_and_documented_commands():
+    compose = yaml.safe_load((DEPLOY / "docker-compose.site-b.yml").read_text())
+    services = compose["services"]
+    assert "router" in services and sum(s.startswith("worker") for s in services) == 2
+    docs = documented_commands()
+    apps = {"evo-worker": worker_app, "evo-router": router_app}
+    for name, service in services.items():
+        argv = shlex.split(service["command"])
+        config = argv[argv.index("--zenoh-config") + 1] if "--zenoh-config" in argv else None
+        if config is not None:  # the docs name the file in the repository, compose its mount
+            assert (DEPLOY / "zenoh" / Path(config).name).exists()
+            argv[argv.index(config)] = f"deploy/zenoh/{Path(config).name}"
+        assert " ".join(argv) in docs, f"{name}: {argv!r} is not in docs/deploy.md"
+        typer.main.get_command(apps[argv[0]]).make_context(argv[0], argv[1:])
+    assert services["worker1"]["command"].endswith("--connect tcp/router:7448")
 
 
 def test_the_image_copies_every_folder_the_package_installs():

@@ -1,0 +1,20 @@
+# A second site: a router and two workers. The workers connect to the router on their own
+# network; the router connects on to the master of site A over TLS with the worker credentials
+# (deploy/zenoh/worker-locked.json5; its CA and password under /etc/evo on this host).
+# Start:   docker compose -f deploy/docker-compose.site-b.yml up --build
+services:
+  router:
+    build: {context: .., dockerfile: deploy/Dockerfile}
+    command: evo-router --listen tcp/0.0.0.0:7448 --connect tls/master.example.org:7447 --zenoh-config /opt/zenoh/worker-locked.json5
+    volumes: ["/etc/evo:/etc/evo:ro", "./zenoh:/opt/zenoh:ro"]
+    restart: on-failure
+  worker1:
+    build: {context: .., dockerfile: deploy/Dockerfile}
+    command: evo-worker --run-id demo --connect tcp/router:7448
+    depends_on: [router]
+    restart: on-failure
+  worker2:
+    build: {context: .., dockerfile: deploy/Dockerfile}
+    command: evo-worker --run-id demo --connect tcp/router:7448
+    depends_on: [router]
+    restart: on-failure

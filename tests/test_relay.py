@@ -1,0 +1,93 @@
+"""A second site behind a router: master <- evo-router <- 2 workers, the router killed and
+restarted mid-run (real processes on 127.0.0.1)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from cli_runner import command
+from evo_iupg.master.embedded import free_loopback_port
+
+pytestmark = pytest.mark.slow
+
+
+def evaluation_events(run_dir: Path) -> list[dict]:
+    path = run_dir / "events.jsonl"
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        with contextlib.suppress(json.JSONDecodeError):  # the last line may be half written
+            rows.append(json.loads(line))
+    return [r for r in rows if r.get("type") == "evaluation"]
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_router_killed_and_restarted_mid_run_loses_nothing(tmp_path):
+    site_a = f"tcp/127.0.0.1:{free_loopback_port()}"  # the master's
+    site_b = f"tcp/127.0.0.1:{free_loopback_port()}"  # the router's, where the workers are
+    out = tmp_path / "run"
+    procs: list[subprocess.Popen] = []
+
+    def start(args: list[str]) -> subprocess.Popen:
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(proc)
+        return proc
+
+    def start_router() -> subprocess.Popen:
+        return start([*command("evo-router"), "--listen", site_b, "--connect", site_a])
+
+    try:
+        master = start(
+            [*command("evo-master"), "quadruped", "--preset", "tiny", "--seed", "4",
+             "--set", "budget.evaluations=160", "--set", "lease_s=3", "--run-id", "relay",
+             "--listen", site_a, "--out", str(out), "--quiet"]
+        )  # fmt: skip
+        router = start_router()
+        workers = [
+            start(
+                [*command("evo-worker"), "--run-id", "relay", "--connect", site_b, "--id", f"b{i}"]
+            )
+            for i in range(2)
+        ]
+        wait_for(lambda: len(evaluation_events(out)) >= 30, 120, "30 evaluations via the router")
+        router.send_signal(signal.SIGKILL)
+        router.wait(timeout=10)
+        cut_at = len(evaluation_events(out))
+        time.sleep(1.0)
+        start_router()  # the same endpoints again: workers and master reconnect by themselves
+        _, err = master.communicate(timeout=180)
+        assert master.returncode == 0, err[-2000:]
+        for w in workers:
+            w.wait(timeout=30)
+            assert w.returncode == 0
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=10)
+    summary = json.loads((out / "summary.json").read_text())
+    events = evaluation_events(out)
+    assert summary["evaluations"] == len(events)  # every evaluation logged once
+    assert summary["stop_reason"] in ("success", "budget.evaluations")
+    assert len({(e["job_id"], e["attempt"]) for e in events}) == len(events)
+    assert len(events) > cut_at + 10  # the run went on through the new router
+    assert {e.get("worker") for e in events[cut_at + 10 :]} >= {"b0", "b1"}  # both came back
+    rows = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    requeued = {r["job_id"] for r in rows if r["type"] == "requeue"}
+    assert requeued, "the jobs in flight across the dead router were handed out again"
+    assert summary["requeued_jobs"] == len([r for r in rows if r["type"] == "requeue"])
