@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.bound import fitness
 from evo_iupg.common.core.counterfactual import FLOOR, HINDSIGHT
-from evo_iupg.common.core.jobs import Job, Result
+from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Job, Result, Stopping
 from evo_iupg.common.core.ordering import (
     ORDER_NAMES,
     ORDERS,
@@ -96,6 +97,33 @@ class DeterministicCrowding(Search):
         self.phase = "evaluate"
         for slot, ind in enumerate(self.population):
             self._enqueue("member", slot, ind, ORDERS["recency"](self.training_set), None)
+
+    # ------------------------------------------------------------- checkpoints
+    def __getstate__(self) -> dict[str, Any]:
+        """The per-point outputs are most of the state (population x points x vector floats:
+        1.6 GB at the paper's scale) and a pure function of genome and point, so a checkpoint
+        keeps only which points each individual has them for; :meth:`attach` recomputes them."""
+        state = super().__getstate__()
+        stripped: dict[int, Individual] = {}  # by identity: one object in both lists stays one
+
+        def strip(ind: Individual) -> Individual:
+            if id(ind) not in stripped:
+                stripped[id(ind)] = replace(ind, outputs=dict.fromkeys(ind.outputs))
+            return stripped[id(ind)]
+
+        state["population"] = [strip(ind) for ind in self.population]
+        state["_children"] = [strip(ind) for ind in self._children]
+        return state
+
+    def attach(self, task: Any) -> None:
+        super().attach(task)
+        seed = int(task.config["seed"])
+        never = Stopping(within=False, between=False)
+        for ind in {id(i): i for i in (*self.population, *self._children)}.values():
+            points = tuple(env for env, out in ind.outputs.items() if out is None)
+            if points:
+                job = Job(0, ind.genome_id, ind.genome, 0, 0, points, points, stoppable=False)
+                ind.outputs.update(evaluate(task, job, seed, never).extras)
 
     # ----------------------------------------------------------------- plumbing
     def _individual(self, genome: Any, parents: tuple[int, ...] = ()) -> Individual:

@@ -60,6 +60,8 @@ def test_a_killed_serial_run_resumes_to_the_uninterrupted_history(tmp_path):
         (e["genome_id"], e["generation"], e["training_set_size"]) for e in evaluation_events(cut)
     ]
     assert len(jobs) == len(set(jobs))
+    # the per-point outputs (100 x 20 x 2000 floats, 32 MB) are recomputed, not stored
+    assert (cut / "checkpoint.pkl").stat().st_size < 2_000_000
 
 
 def test_a_second_run_into_a_run_directory_is_refused_and_leaves_it_untouched(tmp_path):
