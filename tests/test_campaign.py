@@ -168,6 +168,9 @@ def test_a_campaign_runs_every_entry_once_per_seed_and_stopping_and_indexes_them
             run["stopping"],
         )
         assert len(evaluations(run_dir)) == summary["evaluations"] and resumes(run_dir) == 0
+        # each finished run leaves the compact table the campaign report reads
+        cost = json.loads((run_dir / "cost.json").read_text())
+        assert cost["front_history_sha256"] == summary["front_history_sha256"]
     quadruped = data["runs"][2]
     assert quadruped["set"] == {"budget.evaluations": 16}
     assert quadruped["summary"]["evaluations"] == 16  # the override reached the run
