@@ -233,10 +233,11 @@ def master(
     task: TaskArg,
     run_id: Annotated[str, typer.Option(help="run id: the key space evo/<run-id>/...")],
     listen: Annotated[
-        list[str] | None, typer.Option(help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+        list[str] | None,
+        typer.Option(help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)"),
     ] = None,
     connect: Annotated[
-        list[str] | None, typer.Option(help="endpoint to connect to (a router)")
+        list[str] | None, typer.Option(help="endpoint to connect to, a router (repeatable)")
     ] = None,
     zenoh_config: ZenohConfigOpt = None,
     resume: Annotated[Path | None, typer.Option(help="continue the run in this directory")] = None,

@@ -256,7 +256,13 @@ class ParetoShapingGA(Search):
         self.counters.account(len(job.envs), result)
         if result.epoch != self.epoch:
             self.counters.discarded_results += 1
-            self._event("dropped_result", job_id=result.job_id, reason="stale epoch")
+            self._event(
+                "dropped_result",
+                job_id=result.job_id,
+                attempt=result.attempt,
+                worker=result.worker,
+                reason="stale epoch",
+            )
             if member.genome_id == result.genome_id:
                 self._make_stale(slot)
             self._check_budget()

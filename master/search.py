@@ -37,6 +37,11 @@ class Counters:
     #: set up by the search that accounts for them)
     steps_by_order: dict[str, int] = field(default_factory=dict)
 
+    def add_dropped_cpu(self, result: Result) -> None:
+        """A result that is not used was still paid for: its CPU counts toward the budget."""
+        if result.worker != "local":
+            self.remote_cpu_s += result.cpu_s
+
     def account(self, n_envs: int, result: Result) -> None:
         """Add a result's simulated steps and the exact cost of every stopping variant."""
         self.steps_simulated += result.steps_simulated
@@ -173,7 +178,14 @@ class Search(ABC):
         job = self.jobs.get(result.job_id)
         if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
             self.counters.unknown_results += 1
-            self._event("dropped_result", job_id=result.job_id, reason="unknown or duplicate")
+            self.counters.add_dropped_cpu(result)
+            self._event(
+                "dropped_result",
+                job_id=result.job_id,
+                attempt=result.attempt,
+                worker=result.worker,
+                reason="unknown or duplicate",
+            )
             return None
         return job
 

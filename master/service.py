@@ -306,8 +306,15 @@ class MasterService:
         if result.issuer != self.issuer:
             # a job of a dead predecessor: its id may now name another job
             self.search.counters.unknown_results += 1
+            self.search.counters.add_dropped_cpu(result)
             self.search.events.append(
-                {"type": "dropped_result", "job_id": result.job_id, "reason": "other master"}
+                {
+                    "type": "dropped_result",
+                    "job_id": result.job_id,
+                    "attempt": result.attempt,
+                    "worker": result.worker,
+                    "reason": "other master",
+                }
             )
             return
         entry = self.in_flight.get(result.job_id)
@@ -378,21 +385,27 @@ class MasterService:
         if lost:
             self.counters.workers_lost += 1
         for job_id in lost:
-            del self.in_flight[job_id]
-            self.search.requeue(job_id)
-            self.search.events.append(
-                {"type": "requeue", "job_id": job_id, "worker": worker, "why": "worker gone"}
-            )
+            self._requeue(self.in_flight.pop(job_id), "worker gone")
 
     def _expire_leases(self, now: float) -> None:
         expired = [jid for jid, f in self.in_flight.items() if f.deadline < now]
         for job_id in expired:
-            worker = self.in_flight.pop(job_id).worker
             self.counters.lease_expired += 1
-            self.search.requeue(job_id)
-            self.search.events.append(
-                {"type": "requeue", "job_id": job_id, "worker": worker, "why": "lease expired"}
-            )
+            self._requeue(self.in_flight.pop(job_id), "lease expired")
+
+    def _requeue(self, entry: InFlight, why: str) -> None:
+        job = entry.job
+        self.search.requeue(job.job_id)
+        self.search.events.append(
+            {
+                "type": "requeue",
+                "job_id": job.job_id,
+                "attempt": job.attempt,
+                "genome_id": job.genome_id,
+                "worker": entry.worker,
+                "why": why,
+            }
+        )
 
     def _dispatch(self, now: float) -> None:
         while self.parked and not self.search.done:
