@@ -97,6 +97,15 @@ class QuadrupedTask(SimulatedTask):
     }
     presets: ClassVar[dict[str, dict[str, Any]]] = {
         "paper": PAPER_ROBOT_PRESET,
+        # the paper's population, mutation and thresholds over a 25 s episode (500 control
+        # steps of 0.05 s) and 40 CPU minutes: calibration in docs/tasks.md
+        "medium": {
+            "population": 200,
+            "steps_per_env": 500,
+            "mutation_rate": 0.05,
+            "thresholds": [0.5, 0.4, 0.5],
+            "budget.cpu_s": 2400.0,
+        },
         "small": {
             "population": 40,
             "steps_per_env": 200,
