@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from evo_iupg.common.core.evaluator import evaluate
-from evo_iupg.master.analysis import fit
+from evo_iupg.master.analysis.stats import fit
 from evo_iupg.master.run import build, resolve_spec
 
 

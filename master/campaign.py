@@ -56,7 +56,7 @@ from evo_iupg.common.core.config import flatten
 from evo_iupg.common.core.errors import BadInput, RunFailed
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
-from evo_iupg.master.analysis import write_cost_table
+from evo_iupg.master.analysis.costs import write_cost_table
 from evo_iupg.master.embedded import free_loopback_port, stop_workers
 from evo_iupg.master.run import RunSpec, resolve_spec, run_serial, spec_from_run_dir
 from evo_iupg.master.rundir import (

@@ -417,14 +417,10 @@ def report(
     the cost per generation with and without stopping over seeds, fits, intervals, hashes."""
     import shlex
 
-    from evo_iupg.master.analysis import (
-        is_campaign_dir,
-        is_cost_source,
-        is_run_dir,
-        write_campaign_report,
-        write_fig7,
-        write_runs_report,
-    )
+    from evo_iupg.master.analysis.costs import is_cost_source, is_run_dir
+    from evo_iupg.master.analysis.generations import write_fig7
+    from evo_iupg.master.analysis.shaping import write_campaign_report, write_runs_report
+    from evo_iupg.master.analysis.sources import is_campaign_dir
     from evo_iupg.master.report import write_report
     from evo_iupg.master.rundir import EVENTS
 

@@ -16,39 +16,40 @@ from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Stopping
-from evo_iupg.master.analysis import (
+from evo_iupg.master.analysis.costs import (
     COST_FILE,
-    MIN_RUNS_AT_K,
     SHAPING_KEYS,
     TABLE_KEYS,
-    RunCosts,
+    checked_shaping_table,
+    checked_table,
+    cost_table,
+    load_cost_tables,
+    load_run_costs,
+    write_cost_table,
+)
+from evo_iupg.master.analysis.formatting import poly_text, sci
+from evo_iupg.master.analysis.generations import fig7_results, fig7_text, pair_runs, write_fig7
+from evo_iupg.master.analysis.shaping import (
+    MIN_RUNS_AT_K,
+    curve_matrix,
+    fig6_fit,
+    group_tasks,
+    one_run_per_seed,
+    shaping_curve,
+    shaping_text,
+    task_envs,
+    task_result,
+)
+from evo_iupg.master.analysis.sources import RunCosts, Sources
+from evo_iupg.master.analysis.stats import (
     a2_call,
     a2_interval,
     bootstrap_mean,
-    checked_shaping_table,
-    checked_table,
     column_means,
-    cost_table,
-    curve_matrix,
-    fig6_fit,
-    fig7_results,
-    fig7_text,
-    group_tasks,
-    load_cost_tables,
-    load_run_costs,
     mean_interval,
-    one_run_per_seed,
-    pair_runs,
-    poly_text,
     polyfits,
     resampled_means,
-    sci,
-    shaping_curve,
     student_t_quantile,
-    task_envs,
-    task_result,
-    write_cost_table,
-    write_fig7,
 )
 from evo_iupg.master.run import build, resolve_spec
 
@@ -233,8 +234,6 @@ def test_every_variant_gets_its_own_call_and_cpu_only_where_it_ran():
     assert sorted(v for v, m in r.curves if m == "cpu_s") == ["ws0bs0", "ws1bs1"]
     assert len(r.curves[("ws1bs1", "cpu_s")].runs) == N_RUNS
     assert len(r.curves[("ws0bs0", "cpu_s")].runs) == 4
-    from evo_iupg.master.analysis import Sources, shaping_text
-
     text = shaping_text(Sources("test", runs, {}, len(runs)), [r], None, "evo report x")
     assert "made by: evo report x" in text
     assert (
