@@ -25,6 +25,7 @@ from evo_iupg.master.analysis.stats import (
     RESAMPLES,
     Fit,
     Interval,
+    a2_interval,
     bootstrap_mean,
     fit,
     mean_interval,
@@ -165,7 +166,9 @@ def cost_curves(pairs: list[Pair], mode: str, metric: str) -> CostCurves:
         fit(x, mean, 2),
         fit(x, mean, 1),
         a2s,
-        mean_interval(a2s),
+        # the same t-widened bootstrap interval as Table II's (percentile intervals over a
+        # handful of seeds are too narrow); a2 of the mean curve = the mean of the seeds' a2
+        a2_interval(x, per_seed),
     )
 
 
@@ -282,7 +285,9 @@ def depth_text(r: DepthResult) -> list[str]:
         )
     lines += [
         "",
-        "Quadratic coefficient a2 of each seed's own curve; mean over seeds [95 % bootstrap CI]:",
+        "Quadratic coefficient a2 of each seed's own curve; their mean (the mean curve's a2) "
+        "[95 % interval: a2 +- t(n-1) sqrt(n/(n-1)) x the spread of a2 refitted to bootstrap "
+        "resamples of the seeds]:",
         "",
         "| stopping | cost | "
         + " | ".join(f"seed {s}" for s in r.seeds)
