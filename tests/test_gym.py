@@ -55,6 +55,24 @@ def test_exactness_pair_same_front_history_fewer_steps_counterfactual_exact(tmp_
     assert full["evaluations"] == cut["evaluations"]
 
 
+def test_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
+    # CartPole at its full 500 steps: a pole that falls in one environment sinks the bound
+    # there, and the 12 environments are conquered, so between stopping skips environments
+    args = ["run", "gym", "--preset", "small", "--seed", "1", "--workers", "0", "--deterministic"]
+    args += ["--quiet", *CARTPOLE, "--set", "steps_per_env=500", "--set", "thresholds=0.99"]
+    runs = {}
+    for mode in ("none", "both"):
+        res = evo(*args, "--stopping", mode, "--out", str(tmp_path / mode), timeout=240)
+        assert res.returncode == 0, res.stderr
+        runs[mode] = json.loads((tmp_path / mode / "summary.json").read_text())
+    full, cut = runs["none"], runs["both"]
+    assert full["front_history_sha256"] == cut["front_history_sha256"]
+    variants = full["steps_by_variant"]
+    assert variants["ws0bs1"] < variants["ws0bs0"]  # between stopping cut environments
+    assert full["envs_by_variant"]["ws0bs1"] < full["envs_by_variant"]["ws0bs0"]
+    assert cut["steps_simulated"] == variants["ws1bs1"] < variants["ws0bs1"]
+
+
 def test_multi_objective_environment_has_one_objective_per_reward(tmp_path):
     task = gym_task(env_id="mo-mountaincarcontinuous-v0")
     assert [o.name for o in task.objectives] == ["reward_0", "reward_1"]
