@@ -12,9 +12,15 @@ from cli_runner import evo
 from evo_iupg.common.core.bound import bound
 from evo_iupg.common.core.rng import evaluation_rng
 from evo_iupg.common.tasks.arm import (
+    FOREARM,
+    HAND_RADIUS,
     JOINT_LIMITS,
     N_ENVS,
+    N_FINGERS,
     N_HIDDEN,
+    N_MOTORS,
+    OBJECT_Y,
+    UPPER_ARM,
     categorisation_step,
     categorisation_values,
     sense,
@@ -66,6 +72,15 @@ def test_the_a_bound_never_rises_and_ends_at_the_exact_a(case):
     assert all(0.0 <= v <= 1.0 for v in exact.values())
 
 
+@given(hidden_traces(), st.randoms(use_true_random=False))
+@settings(max_examples=50, deadline=None)
+def test_a_does_not_depend_on_the_order_of_the_training_set(case, random):
+    """A replay lists the environments sorted, the run in the order shaping added them."""
+    envs, traces = case
+    shuffled = random.sample(envs, len(envs))
+    assert categorisation_values(traces, envs) == categorisation_values(traces, shuffled)
+
+
 def test_a_rewards_same_shape_nearness_and_other_shape_distance():
     t = 5
     same_a, same_b, other = 0, 1, 2  # env 0 and 1: large sphere left/right; env 2: cylinder
@@ -78,7 +93,7 @@ def test_a_rewards_same_shape_nearness_and_other_shape_distance():
 
 
 def test_random_morphologies_are_stable():
-    task = make_task(steps_per_env=300)
+    task = make_task(steps_per_env=300, sensor_noise=0.01)  # the paper's noise, not tiny's
     rng = np.random.default_rng(4)
     cid = task.sim.cid
     worst = 0.0
@@ -123,6 +138,74 @@ def test_a_finger_on_an_object_fires_its_tactile_and_its_ray_reads_nearer():
     assert link in touching
     assert ranges[1] > 0.9 and ranges[1] > free[1]
     task.close()
+
+
+def _logit(q: float) -> float:
+    return math.log(q / (1.0 - q))
+
+
+def grasping_genome(task, side: float) -> np.ndarray:
+    """A hand built to grasp: Table I's phalanges (0.3 m long, 0.075 m radius), fingers a
+    quarter turn apart, and a CTRNN without sensor inputs that lowers the arm at once (shoulder
+    -28 deg, wrist +28 deg to keep the claw vertical, swung toward the object's side) with the
+    fingers open, then closes them as a slow "clock" neuron switches on (~15 control steps).
+
+    Motor neuron outputs are sigma(y - theta); a neuron without inputs keeps y = 0, so its
+    target angle is lo + sigma(-theta) (hi - lo)."""
+    s = task.space.slices()
+    genome = np.zeros(task.space.size)
+    genome[s["phalanx_length"]] = 0.3
+    genome[s["phalanx_radius"]] = 0.075
+    genome[s["finger_spacing"]] = math.pi / 2
+    n = N_MOTORS + N_HIDDEN
+    tau, theta, w = np.full(n, 1e-4), np.zeros(n), np.zeros((n, n))
+    lo, hi = np.array(JOINT_LIMITS).T
+
+    def share(joint: int, degrees: float) -> float:
+        return (math.radians(degrees) - lo[joint]) / (hi[joint] - lo[joint])
+
+    clock, on = N_MOTORS, N_MOTORS + 1  # two hidden neurons
+    theta[on] = -4.0  # no inputs: a constant output of sigma(4) = 0.98
+    tau[clock], w[on, clock], theta[clock] = 1.0, 16.0, 4.0  # slow ramp, switches at ~15 steps
+    swing = math.degrees(math.atan2(OBJECT_Y, UPPER_ARM[1] + FOREARM[1] + HAND_RADIUS))
+    for joint, degrees in {0: -28.0, 1: side * swing, 3: 28.0}.items():
+        theta[joint] = -_logit(share(joint, degrees))
+    for f in range(N_FINGERS):
+        for k, (opened, closed) in enumerate([(-40.0, 20.0), (0.0, 58.0), (0.0, 58.0)]):
+            joint = 6 + 3 * f + k
+            theta[joint] = -_logit(share(joint, opened))
+            w[clock, joint] = _logit(share(joint, closed)) - _logit(share(joint, opened))
+    genome[s["tau"]], genome[s["bias"]], genome[s["w"]] = tau, theta, w.reshape(-1)
+    assert task.space.contains(genome)
+    return genome
+
+
+def mean_values(task, genome, env: int) -> np.ndarray:
+    return np.mean(list(task.episode_in(genome, env, evaluation_rng(0, 0, env), (env,), {})), 0)
+
+
+def test_a_hand_made_grasp_closes_on_the_object_and_scores_g():
+    """The real episode (small preset: 100 steps, 0.5 m rays): the hand-made hand lowers, closes
+    its fingers around the object and holds it, on every object and side."""
+    task = make_task("small", objectives="111")
+    held = []
+    for env in (0, 1, 6, 4, 2):  # large sphere left / right, small sphere, large cube, cylinder
+        genome = grasping_genome(task, 1.0 if env % 2 == 0 else -1.0)
+        g, _, _ = mean_values(task, genome, env)
+        held.append(g)
+        touching, _ = sense(task.sim.cid, task._robot, task._object, task._layout)
+        assert len(touching) >= 4, (env, touching)  # fingers are on the object at the end
+    task.close()
+    assert min(held) > 0.4, held  # measured 0.62-0.79 over 100 steps (0.98 once closed)
+
+
+def test_random_hands_barely_see_the_object():
+    """So that the grasp above means something: random genomes score G near 0."""
+    task = make_task("small", objectives="100")
+    rng = np.random.default_rng(5)
+    g = [mean_values(task, task.random_genome(rng), env)[0] for env in range(N_ENVS)]
+    task.close()
+    assert max(g) < 0.2 and float(np.mean(g)) < 0.05, g
 
 
 @pytest.fixture(scope="module")

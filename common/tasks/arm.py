@@ -5,11 +5,13 @@ actuated DOF (shoulder 2, elbow 1, wrist 3, one per phalanx joint). Each genome 
 its CTRNN (18 motor + 3 hidden neurons, eq. 2), the length and radius of every phalanx and the
 angular spacing of neighbouring fingers, so the hand is rebuilt for every evaluation.
 
-Environments: six objects (Table I: two spheres, two cylinders, two cubes, 1 kg) at two
-positions, below-left and below-right of the hand; environment i holds object i // 2 on side
-i % 2. Objectives, any non-empty subset of (``objectives`` = "GAL" bits):
+The fingers leave the hand's lower hemisphere and curl toward its vertical axis: a claw facing
+down. Environments: six objects (Table I: two spheres, two cylinders, two cubes, 1 kg) on the
+ground directly below the hand, slightly to its left or right; environment i holds object i // 2
+on side i % 2. Objectives, any non-empty subset of (``objectives`` = "GAL" bits):
 
-- G (eq. 4): mean of the 12 range sensors;
+- G (eq. 4): mean of the 12 range sensors (rays out of each phalanx's inner side that see only
+  the object);
 - A (eq. 5): active categorical perception over the hidden neurons' traces, normalised over the
   training set: terms toward environments with the same shape reward nearness, others
   distance. A couples environments; see :meth:`ArmTask.episode_in` for how its bound keeps the
@@ -52,7 +54,7 @@ UPPER_ARM = (0.1, 1.0)
 FOREARM = (0.1, 1.0)
 HAND_RADIUS = 0.25
 LIMB_MASS = 1.0
-FINGER_LATITUDE = 45 * DEG  # fingers leave the hand this far off the arm's axis
+FINGER_LATITUDE = 45 * DEG  # fingers leave the hand this far off its vertical (claw) axis
 RAY_RANGE = 0.5  # beyond the phalanx surface; short rays are cheap (notes)
 LIFT_RANGE = 30 * DEG
 # the links that only carry a second or third DOF: light, but not so light that the solver
@@ -70,7 +72,7 @@ OBJECTS = (
     ("small cube", "cube", 0.63),
 )
 N_ENVS = 2 * len(OBJECTS)
-OBJECT_X = 2.6  # below the fingers' base at rest (hand centre x = 2.25, fingers from 2.43)
+OBJECT_X = 2.25  # directly below the hand centre at rest
 OBJECT_Y = 0.3  # "slightly to the left / right"
 
 # joints: shoulder sagittal (lift), shoulder coronal, elbow coronal, wrist x3, then fingers
@@ -80,7 +82,7 @@ JOINT_LIMITS = ARM_LIMITS + PHALANX_LIMITS * N_FINGERS
 SHOULDER_LIFT_JOINT = 0
 
 OBJECTIVE_NAMES = ("G", "A", "L")
-ROBOT_GROUP, WORLD_GROUP = 2, 1
+WORLD_GROUP, ROBOT_GROUP, OBJECT_GROUP = 1, 2, 4
 
 
 def shape_of(env_id: int) -> str:
@@ -130,7 +132,9 @@ def categorisation_values(traces: Mapping[int, np.ndarray], training_set: Sequen
     for a, env in enumerate(envs):
         same = np.array([shape_of(env) == shape_of(n) for n in envs])
         terms = category_terms(stack[a], stack, same)  # self term: d = 0, same shape -> 1
-        out[env] = float(np.sum(terms)) / (terms.shape[1] * len(envs))
+        # fsum rounds once, so the value does not depend on the order of the training set
+        # (a replay lists the environments sorted, the run in the order they were added)
+        out[env] = math.fsum(terms.ravel().tolist()) / (terms.shape[1] * len(envs))
     return out
 
 
@@ -138,6 +142,8 @@ class ArmTask(SimulatedTask):
     name: ClassVar[str] = "arm"
     camera: ClassVar[tuple[float, float, float]] = (4.5, 60.0, -20.0)
     couples_environments: ClassVar[bool] = True
+    _object: int = -1
+    _layout: ArmLayout | None = None
     fields: ClassVar[dict[str, Field]] = {
         "objectives": Field("bits", "111", None, None, "which of G, A, L to evolve (e.g. 101)"),
         "thresholds": Field("floats", [0.85, 0.85, 0.85], 0.0, 1.0, "G, A, L success thresholds"),
@@ -162,12 +168,25 @@ class ArmTask(SimulatedTask):
             "thresholds": [0.1, 0.55, 0.05],
             "budget.wall_s": 150.0,
         },
+        # the paper's population, mutation and thresholds sized to a 2-core machine: 10 s
+        # simulated per environment at a 0.05 s control step, 20 CPU minutes on each core;
+        # Pareto dominance because A is 1 for everyone on a single environment (docs/tasks.md)
+        "medium": {
+            "population": 200,
+            "steps_per_env": 200,
+            "physics.substeps": 5,
+            "mutation_rate": 0.05,
+            "thresholds": [0.85, 0.85, 0.85],
+            "dominance": "pareto",
+            "budget.cpu_s": 2400.0,
+        },
         "tiny": {
             "population": 6,
             "steps_per_env": 40,
             "mutation_rate": 0.1,
             "thresholds": [0.0, 0.5, 0.0],
             "ray_range": 3.0,
+            "sensor_noise": 0.2,
             "budget.evaluations": 60,
         },
     }
@@ -244,7 +263,7 @@ class ArmTask(SimulatedTask):
         p.setCollisionFilterGroupMask(plane, -1, WORLD_GROUP, -1, physicsClientId=cid)
         robot, layout = build_arm(cid, self.morphology(genome), visual, self.ray_range)
         obj = build_object(cid, env_id, visual)
-        self._robot = robot
+        self._robot, self._object, self._layout = robot, obj, layout
         return robot, obj, layout
 
     # ---------------------------------------------------------------- simulation
@@ -392,28 +411,52 @@ class ArmLayout:
     joints: list[int]  # motor order: the 18 actuated joints
     tactile_links: list[int]  # 12 phalanges then the palm
     phalanx_links: list[int]
-    ray_local: np.ndarray
+    ray_local: np.ndarray  # (12, 2, 3): each ray's start and end in its phalanx's frame
+    ray_radius: np.ndarray  # (12,): the phalanx radius (the ray starts on its centre line)
+    ray_range: float
 
 
 def sense(cid: int, robot: int, obj: int, layout: ArmLayout) -> tuple[set[int], list[float]]:
-    """Links touching the object, and the 12 range values: 1 - hit fraction of a short ray
-    from each phalanx's inner side when it hits anything but the robot (the object or the
-    ground: the robot's own links are in a collision group the rays do not see), else 0."""
+    """Links touching the object, and the 12 range values. Each phalanx casts a ray from its
+    centre line at mid-length out of its inner side; the value is 1 - d / ``ray_range`` for a hit
+    on the object at distance d beyond the phalanx surface (1 when the object presses into the
+    phalanx), 0 when the ray misses. The rays see only the object (its own collision group)."""
     touching = {c[3] for c in p.getContactPoints(robot, obj, physicsClientId=cid)}
     states = p.getLinkStates(robot, layout.phalanx_links, physicsClientId=cid)
     starts, ends = [], []
     for k, st in enumerate(states):
-        pos, orn = st[0], st[1]
+        pos, orn = st[0], st[1]  # the centre of mass: the phalanx's middle
         a, b = layout.ray_local[k]
         starts.append(p.multiplyTransforms(pos, orn, a, (0, 0, 0, 1))[0])
         ends.append(p.multiplyTransforms(pos, orn, b, (0, 0, 0, 1))[0])
-    hits = p.rayTestBatch(starts, ends, collisionFilterMask=WORLD_GROUP, physicsClientId=cid)
-    ranges = [1.0 - hit[2] if hit[0] >= 0 else 0.0 for hit in hits]
+    hits = p.rayTestBatch(starts, ends, collisionFilterMask=OBJECT_GROUP, physicsClientId=cid)
+    reach, radius = layout.ray_range, layout.ray_radius
+    ranges = []
+    for k, hit in enumerate(hits):
+        if hit[0] < 0:
+            ranges.append(0.0)
+        else:
+            beyond = hit[2] * (radius[k] + reach) - radius[k]
+            ranges.append(1.0 - min(1.0, max(0.0, beyond / reach)))
     return touching, ranges
 
 
 def _quat_z_to_x() -> tuple[float, ...]:
     return tuple(p.getQuaternionFromEuler((0.0, math.pi / 2, 0.0)))
+
+
+X_AXIS = np.array([1.0, 0.0, 0.0])
+
+
+def _quat_z_to(direction: np.ndarray) -> tuple[float, ...]:
+    """The shortest rotation taking +z (a capsule's axis) onto the unit vector ``direction``."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, direction)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return (0.0, 0.0, 0.0, 1.0) if direction[2] > 0 else (1.0, 0.0, 0.0, 0.0)
+    angle = math.atan2(s, float(np.dot(z, direction)))
+    return tuple(p.getQuaternionFromAxisAngle(tuple(axis / s), angle))
 
 
 def build_arm(
@@ -429,14 +472,20 @@ def build_arm(
             return -1
         return p.createVisualShape(kind, rgbaColor=(0.8, 0.6, 0.4, 1), physicsClientId=cid, **kw)
 
-    def limb(radius: float, length: float) -> tuple[int, int]:
-        off = (length / 2, 0.0, 0.0)
+    def limb(
+        radius: float,
+        length: float,
+        direction: np.ndarray = X_AXIS,
+        orientation: tuple[float, ...] = along_x,
+    ) -> tuple[int, int]:
+        """A capsule from the link frame's origin along ``direction``."""
+        off = tuple(direction * length / 2)
         shape = p.createCollisionShape(
             p.GEOM_CAPSULE,
             radius=radius,
             height=length,
             collisionFramePosition=off,
-            collisionFrameOrientation=along_x,
+            collisionFrameOrientation=orientation,
             physicsClientId=cid,
         )
         v = vis(
@@ -444,7 +493,7 @@ def build_arm(
             radius=radius,
             length=length,
             visualFramePosition=off,
-            visualFrameOrientation=along_x,
+            visualFrameOrientation=orientation,
         )
         return shape, v
 
@@ -481,39 +530,45 @@ def build_arm(
 
     phalanx_links: list[int] = []
     ray_local = []
+    ray_radius: list[float] = []
+    lat_s, lat_c = math.sin(FINGER_LATITUDE), math.cos(FINGER_LATITUDE)
     for f in range(N_FINGERS):
-        # fingers leave the hand's front around the arm's long axis (x) and point along it;
-        # phi is the finger's angle around that axis, and curling moves it toward the axis
+        # fingers leave the hand's lower hemisphere around its vertical (claw) axis, FINGER_LATITUDE
+        # off it, along the surface normal (down and outward); phi is the finger's angle around
+        # that axis (0: forward, +x) and every phalanx joint curls the finger toward the axis
         phi = float(morph.azimuths[f])
-        radial = (0.0, math.cos(phi), math.sin(phi))
-        curl_axis = (0.0, math.sin(phi), -math.cos(phi))  # positive angle curls inward
-        s, c = math.sin(FINGER_LATITUDE), math.cos(FINGER_LATITUDE)
-        attach = (
-            HAND_RADIUS + HAND_RADIUS * c,
-            HAND_RADIUS * s * radial[1],
-            HAND_RADIUS * s * radial[2],
-        )
-        parent, pos = hand, attach
+        radial = np.array([math.cos(phi), math.sin(phi), 0.0])
+        down = np.array([0.0, 0.0, -1.0])
+        along = lat_s * radial + lat_c * down  # the finger's direction at rest
+        flexor = -lat_c * radial + lat_s * down  # its inner side: where curling moves it
+        curl_axis = (-math.sin(phi), math.cos(phi), 0.0)  # positive angle curls inward
+        orn = _quat_z_to(along)
+        parent = hand
+        pos = tuple(np.array(hand_off) + HAND_RADIUS * along)
         for k in range(3):
             i = 3 * f + k
             length, radius = float(morph.lengths[i]), float(morph.radii[i])
-            off = (length / 2, 0.0, 0.0)
-            shape, v = limb(radius, length)
-            parent = link(LIMB_MASS, shape, v, pos, off, parent, curl_axis)
+            shape, v = limb(radius, length, along, orn)
+            parent = link(LIMB_MASS, shape, v, pos, tuple(along * length / 2), parent, curl_axis)
             phalanx_links.append(parent - 1)
-            inward = -np.array(radial)
-            ray_local.append((tuple(inward * radius), tuple(inward * (radius + ray_range))))
-            pos = (length, 0.0, 0.0)
+            # the range ray, in the frame of the phalanx's centre of mass (its middle)
+            ray_local.append(((0.0, 0.0, 0.0), tuple(flexor * (radius + ray_range))))
+            ray_radius.append(radius)
+            pos = tuple(along * length)
 
     robot = links.create(cid, 0.0, trunk_shape, trunk_vis, (0, 0, tr_l / 2), JOINT_LIMITS)
     n = len(links.masses)
     for j in range(-1, n):
-        p.setCollisionFilterGroupMask(robot, j, ROBOT_GROUP, WORLD_GROUP, physicsClientId=cid)
+        p.setCollisionFilterGroupMask(
+            robot, j, ROBOT_GROUP, WORLD_GROUP | OBJECT_GROUP, physicsClientId=cid
+        )
     layout = ArmLayout(
         joints=list(range(n)),
         tactile_links=[*phalanx_links, hand - 1],
         phalanx_links=phalanx_links,
         ray_local=np.array(ray_local),
+        ray_radius=np.array(ray_radius),
+        ray_range=ray_range,
     )
     return robot, layout
 
@@ -542,5 +597,5 @@ def build_object(cid: int, env_id: int, visual: bool) -> int:
         v = p.createVisualShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid) if visual else -1
         z = size / 2
     obj = p.createMultiBody(1.0, shape, v, basePosition=(x, y, z), physicsClientId=cid)
-    p.setCollisionFilterGroupMask(obj, -1, WORLD_GROUP, -1, physicsClientId=cid)
+    p.setCollisionFilterGroupMask(obj, -1, OBJECT_GROUP, -1, physicsClientId=cid)
     return obj
