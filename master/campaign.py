@@ -57,7 +57,7 @@ from evo_iupg.common.core.errors import BadInput, RunFailed
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
 from evo_iupg.master.analysis.costs import write_cost_table
-from evo_iupg.master.embedded import free_loopback_port, stop_workers
+from evo_iupg.master.embedded import child_command, free_loopback_port, stop_workers
 from evo_iupg.master.run import RunSpec, resolve_spec, run_serial, spec_from_run_dir
 from evo_iupg.master.rundir import (
     CHECKPOINT,
@@ -422,18 +422,9 @@ class Serving:
 
 
 def local_worker_command(campaign_id: str, endpoint: str, index: int) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "evo_iupg.master.cli",
-        "worker",
-        "--campaign",
-        campaign_id,
-        "--connect",
-        endpoint,
-        "--id",
-        f"local{index}-{os.getpid()}",
-    ]
+    """A local follower of the campaign that ends when this process does."""
+    args = ["worker", "--campaign", campaign_id, "--connect", endpoint]
+    return child_command([*args, "--id", f"local{index}-{os.getpid()}"])
 
 
 class ServiceRunner:

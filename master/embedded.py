@@ -29,19 +29,31 @@ def free_loopback_port() -> int:
         return int(s.getsockname()[1])
 
 
+# A local worker serves only the master that started it (on a port that master picked; a
+# resume picks another), and a worker keeps asking for ever while its master is away. So when
+# the master dies without reaching its finally (SIGKILL, the OOM killer, a crash) its workers
+# must not live on: on Linux the worker asks the kernel, first thing in the new process, for
+# SIGTERM when its parent dies (PR_SET_PDEATHSIG), and leaves at once if the parent is already
+# gone. (Not via preexec_fn: the master forks with Zenoh's threads running.)
+_EXIT_WITH_PARENT = (
+    "import ctypes, os, signal, sys; "
+    "ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM)); "  # 1: PR_SET_PDEATHSIG
+    "os.getppid() == int(sys.argv.pop(1)) or sys.exit(0); "
+    "from evo_iupg.master.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
+def child_command(args: list[str]) -> list[str]:
+    """``evo ARGS`` as a child of this process that ends when this process does (Linux)."""
+    if sys.platform.startswith("linux"):
+        return [sys.executable, "-c", _EXIT_WITH_PARENT, str(os.getpid()), *args]
+    return [sys.executable, "-m", "evo_iupg.master.cli", *args]
+
+
 def worker_command(run_id: str, endpoint: str, index: int) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "evo_iupg.master.cli",
-        "worker",
-        "--run-id",
-        run_id,
-        "--connect",
-        endpoint,
-        "--id",
-        f"local{index}-{os.getpid()}",
-    ]
+    """``evo worker`` for a local worker of this process, which ends when this process does."""
+    args = ["worker", "--run-id", run_id, "--connect", endpoint]
+    return child_command([*args, "--id", f"local{index}-{os.getpid()}"])
 
 
 def stop_workers(procs: list[subprocess.Popen], grace_s: float = 5.0) -> None:

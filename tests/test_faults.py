@@ -192,9 +192,9 @@ def test_ctrl_c_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path):
     assert summary["stop_reason"] == "interrupted" and summary["evaluations"] >= 20
     assert (out / "checkpoint.pkl").exists()
     ps = subprocess.run(
-        ["pgrep", "-f", f"worker.service.*{summary['run_id']}"],
+        ["pgrep", "-f", "--", f"--run-id {summary['run_id']}"],
         capture_output=True,
         text=True,
         check=False,
     )
-    assert ps.stdout.strip() == "", "worker processes outlived the interrupted run"
+    assert ps.returncode == 1 and ps.stdout.strip() == "", "workers outlived the interrupted run"
