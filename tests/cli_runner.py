@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 _FALLBACK = {
@@ -32,3 +33,13 @@ def evo(*args: str, cwd: Path | None = None, timeout: float = 300) -> subprocess
         cwd=cwd,
         check=False,
     )
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    """Poll ``predicate`` every 50 ms, at most ``timeout`` seconds (process tests)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")

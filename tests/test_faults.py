@@ -7,11 +7,10 @@ import json
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
-from cli_runner import command
+from cli_runner import command, wait_for
 from evo_iupg.master.embedded import free_loopback_port
 
 pytestmark = pytest.mark.slow  # real processes killed and restarted; still in the default suite
@@ -22,15 +21,6 @@ def evaluations_logged(run_dir: Path) -> int:
     if not path.exists():
         return 0
     return path.read_text().count('"type": "evaluation"')
-
-
-def wait_for(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class Cluster:

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from cli_runner import command
+from cli_runner import command, wait_for
 from evo_iupg.master.embedded import free_loopback_port
 
 pytestmark = pytest.mark.slow
@@ -26,15 +26,6 @@ def evaluation_events(run_dir: Path) -> list[dict]:
         with contextlib.suppress(json.JSONDecodeError):  # the last line may be half written
             rows.append(json.loads(line))
     return [r for r in rows if r.get("type") == "evaluation"]
-
-
-def wait_for(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_router_killed_and_restarted_mid_run_loses_nothing(tmp_path):

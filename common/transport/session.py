@@ -24,14 +24,18 @@ import zenoh
 from evo_iupg.common.core.errors import BadInput
 
 
+def checked_id(what: str, value: str) -> None:
+    """A run or campaign id names a key space: non-empty, no key-expression characters."""
+    if not value or set("/*$?#") & set(value):
+        raise BadInput(f"{what} {value!r}: must be non-empty without / * $ ? #")
+
+
 @dataclass(frozen=True)
 class Keys:
     run_id: str
 
     def __post_init__(self) -> None:
-        bad = set("/*$?#") & set(self.run_id)
-        if not self.run_id or bad:
-            raise BadInput(f"--run-id {self.run_id!r}: must be non-empty without / * $ ? #")
+        checked_id("--run-id", self.run_id)
 
     @property
     def prefix(self) -> str:
@@ -76,9 +80,7 @@ class CampaignKeys:
     campaign_id: str
 
     def __post_init__(self) -> None:
-        bad = set("/*$?#") & set(self.campaign_id)
-        if not self.campaign_id or bad:
-            raise BadInput(f"campaign id {self.campaign_id!r}: must be non-empty without / * $ ? #")
+        checked_id("campaign id", self.campaign_id)
 
     @property
     def prefix(self) -> str:
