@@ -671,6 +671,10 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
             if s not in set(getattr(search, "_reeval_queue", ()))
             and search.population[s].genome_id not in reeval_out
         ]
+        holders = Counter((state.get("holders") or {}).values())
+        crowded = {w: n for w, n in holders.items() if n > 2}
+        # a job the search counts as out but no lease covers would never be requeued
+        unleased = sorted(set(search.jobs) - set(state.get("holders") or {}))
         table = set(getattr(search, "_slot_of_job", {}))
         expected_table = {j.job_id for j, _ in pending}
         check(
@@ -680,13 +684,17 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
             and not stuck
             and not stuck_reeval
             and table == expected_table
-            and len(search.jobs) <= 2 * o.workers,
+            and not crowded
+            and not unleased,
             f"{len(created)} genomes created: {len(accepted)} evaluated, {len(out_first)} out at "
             f"the end, {len(abandoned)} dropped by shaping, lost {sorted(missing)[:10]}; "
             f"evaluated and still out {sorted(accepted & out_first)[:5]}; pending slots without "
             f"a job {stuck[:5]}, re-evaluations without a job {stuck_reeval[:5]}; job table "
             f"{len(table)} entries for {len(expected_table)} jobs out; {len(search.jobs)} in "
-            f"flight (at most 2 per worker)",
+            f"flight, held by {len(holders)} workers, most by one "
+            f"{max(holders.values(), default=0)}"
+            f" (allowed 2: running and prefetched){f'; crowded {crowded}' if crowded else ''}; "
+            f"out without a lease {unleased[:5]}",
         )
         fates, unfinished = requeue_fates(events, pending, abandoned)
         check(

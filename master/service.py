@@ -470,6 +470,9 @@ class MasterService:
                 "search": self.search,
                 "events_offset": self.rundir.events_size(),
                 "counters": self.counters,
+                # who held which job when the checkpoint was taken: for post-mortems only
+                # (a resumed master issues these jobs again)
+                "holders": {jid: f.worker for jid, f in self.in_flight.items()},
             }
         )
 

@@ -38,6 +38,8 @@ def run(tmp_path, task, sets, stopping, name, seed=3):
 
 @pytest.mark.parametrize(("task", "sets"), TASKS, ids=[t for t, _ in TASKS])
 def test_each_orders_run_with_stopping_costs_what_the_full_run_counted_for_it(tmp_path, task, sets):
+    if task == "arm":  # its tiny evaluations are the slowest; 30 already grow 6 environments
+        sets = {**sets, "budget.evaluations": 30}
     full = run(tmp_path, task, sets, "none", "none")
     by_order = full["steps_by_order"]
     assert set(by_order) == set(ALL)

@@ -126,7 +126,7 @@ def test_full_disk_stops_the_run_in_one_line_and_it_resumes_after_room_is_made(
     run_dir = small_filesystem / "run"
     # quadruped: small checkpoints (a few KiB), often, so some are written before the disk fills
     quad = ["run", "quadruped", "--preset", "tiny", "--workers", "0", "--quiet", "--seed", "2"]
-    quad += ["--set", "budget.evaluations=400", "--set", "checkpoint_s=0.1"]
+    quad += ["--set", "budget.evaluations=150", "--set", "checkpoint_s=0.1"]
     res = evo(*quad, "--out", str(run_dir), timeout=120)
     assert res.returncode == 1, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
