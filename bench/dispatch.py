@@ -31,7 +31,9 @@ sys.path.insert(0, str(BENCH))  # the trivial task
 WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
 
 
-def run(task: str, preset: str, sets: dict[str, str], workers: int, run_id: str) -> dict:
+def run(
+    task: str, preset: str, sets: dict[str, str], workers: int, run_id: str, extra: list[str]
+) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     spec = resolve_spec(task, preset, "none", None, sets, seed=1)
     env = {**os.environ, "PYTHONPATH": str(BENCH)}
@@ -45,7 +47,7 @@ def run(task: str, preset: str, sets: dict[str, str], workers: int, run_id: str)
         )
         procs = [
             subprocess.Popen(
-                worker_command(run_id, endpoint, i),
+                worker_command(run_id, endpoint, i) + extra,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 env=env,
@@ -79,6 +81,7 @@ def main() -> None:
     ap.add_argument("--trivial-jobs", type=int, default=6000)
     ap.add_argument("--quadruped-jobs", type=int, default=60)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--max-batch", type=int, default=None, help="the workers' --max-batch")
     a = ap.parse_args()
     trivial_sets = {
         "budget.evaluations": str(a.trivial_jobs),
@@ -91,13 +94,14 @@ def main() -> None:
         "population": "40",
         "thresholds": "0.9,0.9,0.9",
     }
+    extra = [] if a.max_batch is None else ["--max-batch", str(a.max_batch)]
     results = {"trivial": {}, "quadruped": {}}
     for n in (1, 2):
         t0 = time.perf_counter()
-        results["trivial"][n] = run("trivial:TrivialTask", "tiny", trivial_sets, n, f"bt{n}")
+        results["trivial"][n] = run("trivial:TrivialTask", "tiny", trivial_sets, n, f"bt{n}", extra)
         results["trivial"][n]["wall_s"] = time.perf_counter() - t0
     for n in (1, 2):
-        results["quadruped"][n] = run("quadruped", "tiny", quad_sets, n, f"bq{n}")
+        results["quadruped"][n] = run("quadruped", "tiny", quad_sets, n, f"bq{n}", extra)
     if a.json:
         print(json.dumps(results, indent=2))
         return

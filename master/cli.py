@@ -307,6 +307,14 @@ def worker(
     prefetch: Annotated[
         bool, typer.Option(help="ask for the next job while evaluating this one")
     ] = True,
+    max_batch: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="most jobs to ask for at once (default 16; a worker asks for about 10 ms of "
+            "work, so jobs slower than that come one at a time)",
+        ),
+    ] = None,
     verbose: Annotated[bool, typer.Option(help="log each message problem")] = False,
 ) -> None:
     """Evaluate jobs of a running evo-master until it says the run is done (with --campaign:
@@ -325,10 +333,11 @@ def worker(
     config = session_config(
         "client", listen=[], connect=connect, config_file=zenoh_config, lease_ms=lease_ms
     )
+    batching = {} if max_batch is None else {"max_batch": max_batch}
     if campaign is not None:
         campaign_keys = CampaignKeys(campaign)
         with CampaignFollower(
-            campaign_keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch
+            campaign_keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch, **batching
         ) as f:
             jobs = f.run()
             wall = time.perf_counter() - f.stats.started
@@ -339,12 +348,14 @@ def worker(
             )
         return
     keys = Keys(run_id or "default")
-    with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch) as w:
+    with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch, **batching) as w:
         jobs = w.run()
         wall = time.perf_counter() - w.stats.started
+        p50, p99 = w.stats.wait_percentiles()
         print(
             f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.3f} s of "
             f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
+            f"waited for a job p50 {1e3 * p50:.3f} ms p99 {1e3 * p99:.3f} ms, "
             f"dropped messages {w.stats.dropped_messages}"
         )
 

@@ -43,6 +43,7 @@ from evo_iupg.master.search import Search
 log = logging.getLogger("evo.master")
 
 PARK_S = 2.0  # a parked job request is answered "idle" after this long (workers ask again)
+MAX_BATCH = 64  # jobs in one reply, whatever a worker asks for
 DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" this long
 MAX_JOB_FAILURES = 3  # a genome whose evaluation raised this often ends the run
 
@@ -88,7 +89,7 @@ class MasterService:
         self.checkpoint_s = float(spec.config["checkpoint_s"])
         self.counters = ServiceCounters()
         self.in_flight: dict[int, InFlight] = {}
-        self.parked: deque[tuple[float, Any, str]] = deque()
+        self.parked: deque[tuple[float, Any, str, int]] = deque()  # (since, query, worker, want)
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.workers_seen: set[str] = set()  # every worker that ever joined, for the summary
         # this master incarnation: a resumed master ignores results of jobs its dead
@@ -287,14 +288,15 @@ class MasterService:
                 raise WireError("empty job request")
             _, body = decode(payload.to_bytes(), self.keys.run_id, {"hello"})
             worker = str(body["worker"])
-        except (WireError, KeyError, TypeError) as err:
+            want = max(1, min(MAX_BATCH, int(body.get("want", 1))))
+        except (WireError, KeyError, TypeError, ValueError, AttributeError) as err:
             self._drop("hello", err)
             query.drop()
             return
         if worker in self.gone:
             query.drop()
             return
-        self.parked.append((time.perf_counter(), query, worker))
+        self.parked.append((time.perf_counter(), query, worker, want))
 
     def _on_result(self, data: bytes) -> None:
         try:
@@ -412,23 +414,32 @@ class MasterService:
             job = self.search.ask()
             if job is None:
                 break
-            _, query, worker = self.parked.popleft()
-            job.issuer = self.issuer
+            _, query, worker, want = self.parked.popleft()
+            batch = [job]
+            while len(batch) < want and (job := self.search.ask()) is not None:
+                batch.append(job)
+            for job in batch:
+                job.issuer = self.issuer
             message = encode(
-                "job", self.keys.run_id, job_to_wire(job, self.task.encode_genome(job.genome))
+                "jobs",
+                self.keys.run_id,
+                {"jobs": [job_to_wire(j, self.task.encode_genome(j.genome)) for j in batch]},
             )
             try:
                 with query:
                     query.reply(query.key_expr, message)
             except Exception as err:  # the asker is gone: requeue at once
-                log.warning("job %d: reply failed (%s), requeued", job.job_id, err)
-                self.search.requeue(job.job_id)
+                log.warning("%d jobs: reply failed (%s), requeued", len(batch), err)
+                for job in batch:
+                    self.search.requeue(job.job_id)
                 continue
-            self.in_flight[job.job_id] = InFlight(job, worker, now + self.lease_s)
-            self.counters.jobs_sent += 1
+            deadline = now + self.lease_s
+            for job in batch:
+                self.in_flight[job.job_id] = InFlight(job, worker, deadline)
+            self.counters.jobs_sent += len(batch)
         idle = encode("idle", self.keys.run_id, {})
         while self.parked and now - self.parked[0][0] > PARK_S:
-            _, query, _ = self.parked.popleft()
+            query = self.parked.popleft()[1]
             with query:
                 query.reply(query.key_expr, idle)
 
@@ -448,7 +459,7 @@ class MasterService:
         until = time.perf_counter() + DONE_GRACE_S
         while True:
             while self.parked:
-                _, query, _ = self.parked.popleft()
+                query = self.parked.popleft()[1]
                 with query:
                     query.reply(query.key_expr, done)
             if time.perf_counter() >= until:

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import variant_steps
+from evo_iupg.common.core.counterfactual import floor_steps
 from evo_iupg.common.core.dominance import RULES
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
@@ -114,3 +115,40 @@ def test_the_report_prints_orders_efficiency_and_the_pruner_table(tmp_path):
     safe = next(line for line in text.splitlines() if "| safe (ws1bs1) |" in line)
     assert safe.rstrip().endswith("| 0 |")  # the safe rule convicts no innocent
     assert "| median |" in text and "| halving |" in text
+
+
+def floor_by_enumeration(steps, known, bars, hmax, t, n_training, rule):
+    """The floor by its definition: try every number m of steps, each objective taking its m
+    largest losses, against every row; the first m at which a row dominates."""
+    h = np.array([s for env in steps for s in steps[env]], dtype=float)
+    hmax = np.asarray(hmax, dtype=float)
+    losses = np.sort(np.maximum(hmax - h, 0.0), axis=0)[::-1]
+    known_sum = sum((np.asarray(v, dtype=float) for v in known.values()), np.zeros(len(hmax)))
+    total = len(h)
+    for m in range(1, total + 1):
+        bound = (known_sum + len(steps) * hmax - losses[:m].sum(axis=0) / t) / n_training
+        for bar in bars:
+            for row in np.asarray(bar, dtype=float).reshape(-1, len(hmax)):
+                if (row > bound).all() if rule == "strict" else (row >= bound).all():
+                    return m
+    return total
+
+
+@given(
+    st.integers(1, 3),
+    st.integers(1, 6),
+    st.integers(1, 3),
+    st.integers(0, 2),
+    st.sampled_from(sorted(RULES)),
+    st.integers(0, 2**31 - 1),
+)
+@settings(max_examples=200, deadline=None)
+def test_the_vectorised_floor_equals_the_floor_by_enumeration(k, t, n, n_known, rule, seed):
+    rng = np.random.default_rng(seed)
+    hmax = rng.uniform(0.5, 2.0, k)
+    steps = {env: rng.uniform(0.0, 1.0, (t, k)) * hmax for env in range(n)}
+    known = {100 + i: rng.uniform(0.0, 1.0, k) * hmax for i in range(n_known)}
+    e = n + n_known
+    bars = [rng.uniform(0.0, 1.0, (int(rng.integers(0, 4)), k)) * hmax for _ in range(2)]
+    got = floor_steps(steps, known, bars, hmax, t, e, rule)
+    assert got == floor_by_enumeration(steps, known, bars, hmax, t, e, rule)

@@ -15,7 +15,7 @@ from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.rundir import read_events
 from evo_iupg.master.service import MasterService
-from evo_iupg.worker.service import Worker
+from evo_iupg.worker.service import MAX_BATCH, Worker
 from harness import drive
 
 TASK = "synthetic:SyntheticTask"
@@ -46,9 +46,9 @@ def test_every_job_is_evaluated_exactly_once(tmp_path):
     assert len(accepted) == len(set(accepted)) == 150
     assert summary["requeued_jobs"] == 0 and summary["dropped_messages"] == 0
     # beyond the accepted ones, workers only did re-evaluations of void stops, results the
-    # search dropped, and at most two jobs each (one running, one prefetched) at the end
+    # search dropped, and at most two batches each (one running, one prefetched) at the end
     done = sum(w.stats.jobs for w in workers)
-    extra = summary["void_stops"] + summary["dropped_results"] + 2 * len(workers)
+    extra = summary["void_stops"] + summary["dropped_results"] + 2 * MAX_BATCH * len(workers)
     assert 150 <= done <= 150 + extra
     assert sum(1 for w in workers if w.stats.jobs > 0) >= 2  # the work was shared
     assert summary["workers_seen"] == 3 and summary["jobs_sent"] >= 150
@@ -60,6 +60,7 @@ def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
         msgpack.packb({"v": SCHEMA_VERSION + 7, "run": "t2", "kind": "result", "body": {}}),
         encode("result", "someone-else", {"job_id": 1}),
         encode("result", "t2", {"job_id": "not a result"}),
+        encode("hello", "t2", {"worker": "rogue", "want": "many"}),
     ]
 
     def rogue(endpoint, keys):

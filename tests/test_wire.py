@@ -27,9 +27,9 @@ floats = st.floats(allow_nan=False, allow_infinity=False)
 def test_job_round_trip_is_exact(genome, bar):
     bar_rows = np.array(bar[: len(bar) // 3 * 3]).reshape(-1, 3)
     job = Job(7, 11, np.array(genome), 2, 1, (3, 1), (1, 3, 5), {5: [0.25, 0.5, 1.0]}, bar=bar_rows)
-    kind, body = decode(encode("job", "r1", job_to_wire(job, list(job.genome))), "r1")
+    kind, body = decode(encode("jobs", "r1", job_to_wire(job, list(job.genome))), "r1")
     back = job_from_wire(body, np.asarray)
-    assert kind == "job"
+    assert kind == "jobs"
     assert back.genome.tobytes() == np.asarray(genome, dtype=float).tobytes()
     assert (
         back.bar.tobytes() == bar_rows.astype(float).tobytes() and back.bar.shape == bar_rows.shape
@@ -69,20 +69,20 @@ def test_result_round_trip_keeps_arrays_and_stop_records():
         (b"\xc1\xc1garbage", "malformed"),
         (msgpack.packb([1, 2, 3]), "envelope"),
         (
-            msgpack.packb({"v": SCHEMA_VERSION + 1, "run": "r", "kind": "job", "body": {}}),
+            msgpack.packb({"v": SCHEMA_VERSION + 1, "run": "r", "kind": "jobs", "body": {}}),
             "version",
         ),
-        (msgpack.packb({"v": SCHEMA_VERSION, "run": "other", "kind": "job", "body": {}}), "run"),
+        (msgpack.packb({"v": SCHEMA_VERSION, "run": "other", "kind": "jobs", "body": {}}), "run"),
         (msgpack.packb({"v": SCHEMA_VERSION, "run": "r", "kind": "front", "body": {}}), "kind"),
     ],
 )
 def test_bad_messages_are_rejected_with_a_reason(data, needle):
     with pytest.raises(WireError, match=needle):
-        decode(data, "r", {"job"})
+        decode(data, "r", {"jobs"})
 
 
 def test_a_well_formed_envelope_with_a_bad_body_is_rejected():
-    _, body = decode(encode("job", "r", {"job_id": "x"}), "r")
+    _, body = decode(encode("jobs", "r", {"job_id": "x"}), "r")
     with pytest.raises(WireError, match="malformed job"):
         job_from_wire(body, np.asarray)
     with pytest.raises(WireError, match="malformed result"):

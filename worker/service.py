@@ -25,7 +25,7 @@ import os
 import socket
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -47,7 +47,13 @@ from evo_iupg.common.transport.wire import (
 
 log = logging.getLogger("evo.worker")
 
-REPLY_KINDS = frozenset({"job", "idle", "done"})
+REPLY_KINDS = frozenset({"jobs", "idle", "done"})
+# A worker asks for as many jobs as it evaluates in about BATCH_S (its running mean), at most
+# MAX_BATCH: cheap jobs then cost the master one request per batch, while jobs that take
+# longer than BATCH_S (every robot job) still go one at a time, so the load stays balanced.
+BATCH_S = 0.01
+MAX_BATCH = 16
+WAIT_SAMPLES = 100_000  # per-job waits kept for the percentiles (the first ones)
 
 
 @dataclass
@@ -59,6 +65,16 @@ class WorkerStats:
     failed_jobs: int = 0
     first_job: float = 0.0  # perf_counter when the first job started evaluating
     last_job: float = 0.0  # ... and when the last one's result was sent
+    #: seconds each job was waited for: from being ready for it to holding it (0 for the
+    #: later jobs of a batch, and when the prefetched reply was already there)
+    waits: list[float] = field(default_factory=list)
+
+    def wait_percentiles(self) -> tuple[float, float]:
+        """p50 and p99 of the waits, in seconds (0, 0 before any job)."""
+        if not self.waits:
+            return 0.0, 0.0
+        p50, p99 = np.percentile(self.waits, [50, 99])
+        return float(p50), float(p99)
 
     @property
     def active_s(self) -> float:
@@ -95,14 +111,19 @@ class Worker:
         max_idle_s: float = 0.0,
         prefetch: bool = True,
         session: zenoh.Session | None = None,
+        max_batch: int = MAX_BATCH,
     ) -> None:
         """``session``: an open session to work on (a campaign follower serves run after run
         on one); it stays open on :meth:`close`, which then only undeclares this run's token
         and subscriber. Without it the worker opens its own from ``config`` and closes it."""
         if (session is None) == (config is None):
             raise ValueError("give exactly one of config and session")
+        if max_batch < 1:
+            raise BadInput(f"max_batch must be at least 1, not {max_batch}")
         self.keys = keys
         self.prefetch = prefetch
+        self.max_batch = max_batch
+        self._mean_eval_s = 0.0  # running mean of this worker's evaluation times
         self.worker_id = worker_id or default_worker_id()
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
@@ -210,10 +231,13 @@ class Worker:
                 time.sleep(backoff)
                 backoff = min(1.0, backoff * 2)
                 continue
-            hello = encode("hello", self.keys.run_id, {"worker": self.worker_id})
-            # with prefetch the request for the next job is on its way while this one runs,
+            # with prefetch the request for the next jobs is on its way while these run,
             # so the master's round trip hides behind the evaluation
-            pending = prefetched if prefetched is not None else self._request(self.keys.next, hello)
+            ready = time.perf_counter()
+            if prefetched is not None:
+                pending = prefetched
+            else:
+                pending = self._request(self.keys.next, self._hello(max_jobs))
             prefetched = None
             answer = self._receive(pending, REPLY_KINDS)
             if answer is None and leave is not None and leave():
@@ -232,20 +256,49 @@ class Worker:
             if kind == "done":
                 self.ended = "done"
                 return self.stats.jobs
-            assert self._task is not None
-            try:
-                job = job_from_wire(body, self._task.decode_genome)
-            except WireError as err:
-                self._drop("job", err)
-                continue
-            last = bool(max_jobs) and self.stats.jobs + 1 >= max_jobs
+            jobs = self._jobs_of(body)
+            waited = time.perf_counter() - ready
+            last = bool(max_jobs) and self.stats.jobs + len(jobs) >= max_jobs
             if self.prefetch and not last:
-                prefetched = self._request(self.keys.next, hello)
-            self._evaluate(job)
+                prefetched = self._request(self.keys.next, self._hello(max_jobs, len(jobs)))
+            for i, job in enumerate(jobs):
+                if len(self.stats.waits) < WAIT_SAMPLES:
+                    self.stats.waits.append(waited if i == 0 else 0.0)
+                self._evaluate(job)
             idle_since = time.perf_counter()
             if last:
                 self.ended = "max_jobs"
                 return self.stats.jobs
+
+    def _want(self, max_jobs: int, held: int = 0) -> int:
+        """How many jobs to ask for: about BATCH_S of work, never past ``max_jobs``."""
+        want = 1
+        if self._mean_eval_s > 0.0:
+            want = int(BATCH_S / self._mean_eval_s)
+        want = max(1, min(self.max_batch, want))
+        if max_jobs:
+            want = max(1, min(want, max_jobs - self.stats.jobs - held))
+        return want
+
+    def _hello(self, max_jobs: int, held: int = 0) -> bytes:
+        body = {"worker": self.worker_id, "want": self._want(max_jobs, held)}
+        return encode("hello", self.keys.run_id, body)
+
+    def _jobs_of(self, body: Any) -> list[Job]:
+        """The jobs of a reply; a malformed one is dropped and counted (its lease requeues it)."""
+        assert self._task is not None
+        jobs = []
+        try:
+            items = list(body["jobs"])
+        except (KeyError, TypeError) as err:
+            self._drop("jobs", WireError(f"no job list: {err}"))
+            return jobs
+        for item in items:
+            try:
+                jobs.append(job_from_wire(item, self._task.decode_genome))
+            except WireError as err:
+                self._drop("job", err)
+        return jobs
 
     def _report_failure(self, job: Job | None, error: str) -> None:
         """Tell the master, and wait for its ack (or the timeout) so the report is delivered."""
@@ -286,6 +339,9 @@ class Worker:
         self.stats.jobs += 1
         t1 = time.perf_counter()
         self.stats.busy_s += t1 - t0
+        # the mean over the last ~20 jobs: follows a task whose jobs get cheaper or dearer
+        m = self._mean_eval_s
+        self._mean_eval_s = t1 - t0 if m == 0.0 else m + 0.05 * (t1 - t0 - m)
         if self.stats.first_job == 0.0:
             self.stats.first_job = t0
         self.stats.last_job = t1
@@ -370,11 +426,13 @@ class CampaignFollower:
         prefetch: bool = True,
         get_timeout_s: float = 10.0,
         poll_s: float = 0.2,
+        max_batch: int = MAX_BATCH,
     ) -> None:
         self.keys = keys
         self.worker_id = worker_id or default_worker_id()
         self.max_idle_s = max_idle_s
         self.prefetch = prefetch
+        self.max_batch = max_batch
         self.get_timeout_s = get_timeout_s
         self.poll_s = poll_s
         self.session = open_waiting(config, max_idle_s)
@@ -450,6 +508,7 @@ class CampaignFollower:
             get_timeout_s=self.get_timeout_s,
             max_idle_s=self.max_idle_s,
             prefetch=self.prefetch,
+            max_batch=self.max_batch,
             session=self.session,
         )
         self.stats.runs += 1

@@ -161,23 +161,25 @@ def floor_steps(
         return 0
     h = np.array([s for env in steps for s in steps[env]], dtype=np.float64)  # (n t) x K
     hmax_arr = np.asarray(hmax, dtype=np.float64)
-    losses = np.sort(hmax_arr[None, :] - h, axis=0)[::-1]  # each objective's largest first
+    # losses are >= 0 by the bound's contract; clipping a rounding excess only lowers the floor
+    losses = np.sort(np.maximum(hmax_arr[None, :] - h, 0.0), axis=0)[::-1]  # largest first
     reach = np.cumsum(losses, axis=0)  # reach[m - 1, k]: the m largest losses of objective k
     known_sum = (
         np.sum([np.asarray(v, dtype=np.float64) for v in known.values()], axis=0)
         if known
         else np.zeros_like(hmax_arr)
     )
-    best = total
-    for bar in bars:
-        for row in np.asarray(bar, dtype=np.float64).reshape(-1, len(hmax_arr)):
-            need = t * (known_sum + n * hmax_arr - n_training * row)
-            fewest = 1
-            for k in range(len(hmax_arr)):
-                ok = reach[:, k] > need[k] if rule == STRICT else reach[:, k] >= need[k]
-                if not ok.any():
-                    fewest = total
-                    break
-                fewest = max(fewest, int(np.argmax(ok)) + 1)
-            best = min(best, fewest)
-    return best
+    rows = [np.asarray(bar, dtype=np.float64).reshape(-1, len(hmax_arr)) for bar in bars]
+    rows = [r for r in rows if r.size]
+    if not rows:
+        return total
+    need = t * (known_sum + n * hmax_arr - n_training * np.concatenate(rows))  # R x K
+    # reach[:, k] never decreases, so the first m with reach > need (>= under pareto) is a
+    # sorted search; m == total means this objective never gets there
+    side = "right" if rule == STRICT else "left"
+    first = np.stack(
+        [np.searchsorted(reach[:, k], need[:, k], side=side) for k in range(len(hmax_arr))],
+        axis=1,
+    )  # R x K
+    fewest = np.where((first >= total).any(axis=1), total, first.max(axis=1) + 1)
+    return int(fewest.min())

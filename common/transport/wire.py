@@ -24,11 +24,11 @@ import numpy as np
 from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: jobs travel in batches ("jobs", a hello says how many it wants)
 KINDS = frozenset(
     {
         "hello",
-        "job",
+        "jobs",
         "idle",
         "done",
         "result",
