@@ -63,6 +63,10 @@ class ServiceCounters:
     workers_lost: int = 0
     jobs_sent: int = 0
     failures: int = 0  # failure reports: workers that cannot build the task, jobs that raised
+    #: job requests answered "idle" while jobs were out: the search had nothing to hand out
+    #: until results came back (more workers than it can keep busy, or a shaping step)
+    idle_replies: int = 0
+    peak_jobs_out: int = 0  # the most jobs out at once
 
 
 class MasterService:
@@ -100,6 +104,7 @@ class MasterService:
         self.unable: dict[str, str] = {}  # worker -> why it cannot build the task
         self.job_failures: dict[int, int] = {}  # genome -> failed evaluations
         self.failure: str | None = None  # set when the run cannot go on
+        self._said_capacity = False  # see _check_capacity
         if resume:
             self.rundir = RunDir(self.out, resume=resume)
             self.task, self.search = self._restore()
@@ -229,6 +234,8 @@ class MasterService:
         result["workers_seen"] = len(self.workers_seen)
         result["jobs_sent"] = self.counters.jobs_sent
         result["failures"] = self.counters.failures
+        result["idle_replies"] = self.counters.idle_replies
+        result["peak_jobs_out"] = self.counters.peak_jobs_out
         if self.failure is not None:
             result["failure"] = self.failure
         result["run_id"] = self.keys.run_id
@@ -413,6 +420,7 @@ class MasterService:
         while self.parked and not self.search.done:
             job = self.search.ask()
             if job is None:
+                self._check_capacity()
                 break
             _, query, worker, want = self.parked.popleft()
             batch = [job]
@@ -437,11 +445,34 @@ class MasterService:
             for job in batch:
                 self.in_flight[job.job_id] = InFlight(job, worker, deadline)
             self.counters.jobs_sent += len(batch)
+            self.counters.peak_jobs_out = max(self.counters.peak_jobs_out, len(self.in_flight))
         idle = encode("idle", self.keys.run_id, {})
         while self.parked and now - self.parked[0][0] > PARK_S:
             query = self.parked.popleft()[1]
             with query:
                 query.reply(query.key_expr, idle)
+            if self.search.jobs and not self.search.done:
+                self.counters.idle_replies += 1
+
+    def _check_capacity(self) -> None:
+        """Say once when the search has nothing to hand out while fewer jobs are out than
+        workers are alive: the population, not the wire, is what keeps workers waiting."""
+        alive = len(self.workers_seen - self.gone)
+        if self._said_capacity or not self.in_flight or len(self.in_flight) >= alive:
+            return
+        if self.search.live_front() is None:  # re-evaluating for a new environment: brief
+            return
+        self._said_capacity = True
+        log.warning(
+            "%d workers, but the search can keep only %d jobs out (population %s: a job per "
+            "dominated slot); the others wait. A larger population keeps more workers busy.",
+            alive,
+            len(self.in_flight),
+            self.spec.config.get("population", "?"),
+        )
+        self.search.events.append(
+            {"type": "capacity", "workers": alive, "jobs_out": len(self.in_flight)}
+        )
 
     def _publish_front(self) -> None:
         live = self.search.live_front()

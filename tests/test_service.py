@@ -130,3 +130,15 @@ def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     )
     summary = drive(master, [good])
     assert summary["evaluations"] == 30 and good.stats.jobs >= 30
+
+
+def test_more_workers_than_the_population_keeps_busy_finish_the_run_and_it_is_said(tmp_path):
+    sets = {"budget.evaluations": "120", "threshold": "0.99", "population": "6"}
+    summary, _ = serve(tmp_path, sets, n_workers=12)
+    assert summary["evaluations"] == 120  # no deadlock, nothing lost
+    events = read_events(tmp_path / "run")
+    accepted = [e["job_id"] for e in events if e["type"] == "evaluation"]
+    assert len(accepted) == len(set(accepted)) == 120
+    assert summary["peak_jobs_out"] <= 6 < summary["workers_seen"] == 12
+    said = [e for e in events if e["type"] == "capacity"]
+    assert len(said) == 1 and said[0]["workers"] > said[0]["jobs_out"]
