@@ -6,6 +6,7 @@
    evaluating / time between its first job and its last result.
 
     python bench/dispatch.py        # prints the table of docs/performance.md
+    python bench/dispatch.py --scale 2 8 16 32 64    # throughput against the number of workers
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from evo_iupg.master.service import MasterService
 BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))  # the trivial task
 WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
+WAIT_LINE = re.compile(r"waited for a job p50 ([\d.]+) ms p99 ([\d.]+) ms")
 
 
 def run(
@@ -55,25 +57,73 @@ def run(
             )
             for i in range(workers)
         ]
+        cpu0, wall0 = time.process_time(), time.perf_counter()
         try:
             summary = master.run()
         finally:
             master.close()
-        outs = [p.communicate(timeout=60)[0] for p in procs]
+        master_cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
+        outs = [p.communicate(timeout=120)[0] for p in procs]
         evals = [e for e in read_events(Path(tmp) / "run") if e["type"] == "evaluation"]
     span = evals[-1]["master_wall_s"] - evals[0]["master_wall_s"]
-    stats = []
+    # many workers take a while to start on two cores: the steady rate is the one after
+    # every worker has delivered its first result
+    first_of = {}
+    for e in evals:
+        first_of.setdefault(e["worker"], e["master_wall_s"])
+    all_in = max(first_of.values())
+    steady = [e for e in evals if e["master_wall_s"] >= all_in]
+    steady_span = steady[-1]["master_wall_s"] - all_in if len(steady) > 1 else 0.0
+    stats, waits = [], []
     for out in outs:
         m = WORKER_LINE.search(out)
         if m:
             stats.append({"jobs": int(m[1]), "busy_s": float(m[2]), "active_s": float(m[3])})
+        w = WAIT_LINE.search(out)
+        if w:
+            waits.append((float(w[1]), float(w[2])))
     return {
         "workers": workers,
+        "workers_with_results": len(first_of),
         "evaluations": summary["evaluations"],
         "jobs_per_s": (len(evals) - 1) / span,
+        "steady_jobs_per_s": (len(steady) - 1) / steady_span if steady_span > 0 else None,
+        "steady_evaluations": len(steady),
+        "master_cpu_share": master_cpu_s / wall_s,
+        "master_cpu_ms_per_job": 1e3 * master_cpu_s / max(1, summary["evaluations"]),
+        "peak_jobs_out": summary.get("peak_jobs_out"),
+        "wait_p50_ms": sorted(p50 for p50, _ in waits)[len(waits) // 2] if waits else None,
+        "wait_p99_ms": max((p99 for _, p99 in waits), default=None),
         "utilisation": [s["busy_s"] / s["active_s"] for s in stats if s["active_s"] > 0],
         "worker_jobs": [s["jobs"] for s in stats],
     }
+
+
+def scale(counts: list[int], extra: list[str], trivial_jobs: int, symreg_generations: int) -> None:
+    """Throughput against the number of workers, trivial jobs and symreg ``tiny`` jobs."""
+    trivial_sets = {"budget.evaluations": str(trivial_jobs), "steps_per_env": "1"}
+    symreg_sets = {"generations": str(symreg_generations)}  # population 40, as the preset
+    print(
+        "| jobs | workers | jobs/s, all workers in | jobs/s, whole run | master CPU share | "
+        "master CPU ms/job | most jobs out | wait p50 / worst p99 (ms) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for kind, task, sets in (
+        ("trivial (pop 200)", "trivial:TrivialTask", trivial_sets),
+        ("symreg tiny (pop 40)", "symreg", symreg_sets),
+    ):
+        for n in counts:
+            r = run(task, "tiny", sets, n, f"bs{n}", extra)
+            steady = r["steady_jobs_per_s"]
+            print(
+                f"| {kind} | {n} | {steady:.0f} | {r['jobs_per_s']:.0f} | "
+                f"{100 * r['master_cpu_share']:.0f} % | {r['master_cpu_ms_per_job']:.3f} | "
+                f"{r['peak_jobs_out']} | {r['wait_p50_ms']:.2f} / {r['wait_p99_ms']:.1f} |"
+                if steady
+                else f"| {kind} | {n} | (workers still starting at the end) | "
+                f"{r['jobs_per_s']:.0f} | | | | |",
+                flush=True,
+            )
 
 
 def main() -> None:
@@ -82,7 +132,15 @@ def main() -> None:
     ap.add_argument("--quadruped-jobs", type=int, default=60)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--max-batch", type=int, default=None, help="the workers' --max-batch")
+    ap.add_argument(
+        "--scale", type=int, nargs="+", metavar="N", help="instead: throughput with N workers"
+    )
+    ap.add_argument("--symreg-generations", type=int, default=60)
     a = ap.parse_args()
+    extra = [] if a.max_batch is None else ["--max-batch", str(a.max_batch)]
+    if a.scale:
+        scale(a.scale, extra, a.trivial_jobs, a.symreg_generations)
+        return
     trivial_sets = {
         "budget.evaluations": str(a.trivial_jobs),
         "steps_per_env": "1",
@@ -94,7 +152,6 @@ def main() -> None:
         "population": "40",
         "thresholds": "0.9,0.9,0.9",
     }
-    extra = [] if a.max_batch is None else ["--max-batch", str(a.max_batch)]
     results = {"trivial": {}, "quadruped": {}}
     for n in (1, 2):
         t0 = time.perf_counter()

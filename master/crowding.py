@@ -213,6 +213,7 @@ class DeterministicCrowding(Search):
                 "worker": result.worker,
                 "wall_s": result.wall_s,
                 "cpu_s": result.cpu_s,
+                "master_wall_s": self.wall_s(),
             }
         )
         self._outstanding -= 1

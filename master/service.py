@@ -44,6 +44,7 @@ log = logging.getLogger("evo.master")
 
 PARK_S = 2.0  # a parked job request is answered "idle" after this long (workers ask again)
 MAX_BATCH = 64  # jobs in one reply, whatever a worker asks for
+CAPACITY_S = 5.0  # workers kept waiting by the population this long on end: say so
 DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" this long
 MAX_JOB_FAILURES = 3  # a genome whose evaluation raised this often ends the run
 
@@ -105,6 +106,7 @@ class MasterService:
         self.job_failures: dict[int, int] = {}  # genome -> failed evaluations
         self.failure: str | None = None  # set when the run cannot go on
         self._said_capacity = False  # see _check_capacity
+        self._starved_since: float | None = None
         if resume:
             self.rundir = RunDir(self.out, resume=resume)
             self.task, self.search = self._restore()
@@ -420,7 +422,7 @@ class MasterService:
         while self.parked and not self.search.done:
             job = self.search.ask()
             if job is None:
-                self._check_capacity()
+                self._check_capacity(now)
                 break
             _, query, worker, want = self.parked.popleft()
             batch = [job]
@@ -446,6 +448,8 @@ class MasterService:
                 self.in_flight[job.job_id] = InFlight(job, worker, deadline)
             self.counters.jobs_sent += len(batch)
             self.counters.peak_jobs_out = max(self.counters.peak_jobs_out, len(self.in_flight))
+        if not self.parked:
+            self._starved_since = None  # every request served: nobody waits
         idle = encode("idle", self.keys.run_id, {})
         while self.parked and now - self.parked[0][0] > PARK_S:
             query = self.parked.popleft()[1]
@@ -454,13 +458,22 @@ class MasterService:
             if self.search.jobs and not self.search.done:
                 self.counters.idle_replies += 1
 
-    def _check_capacity(self) -> None:
-        """Say once when the search has nothing to hand out while fewer jobs are out than
-        workers are alive: the population, not the wire, is what keeps workers waiting."""
+    def _check_capacity(self, now: float) -> None:
+        """Say once when, for CAPACITY_S on end, the search had nothing to hand out while
+        fewer jobs were out than workers are alive: the population, not the wire, is what
+        keeps workers waiting then."""
         alive = len(self.workers_seen - self.gone)
-        if self._said_capacity or not self.in_flight or len(self.in_flight) >= alive:
+        starved = (
+            bool(self.in_flight)
+            and len(self.in_flight) < alive
+            and self.search.live_front() is not None  # not a brief re-evaluation step
+        )
+        if not starved:
+            self._starved_since = None
             return
-        if self.search.live_front() is None:  # re-evaluating for a new environment: brief
+        if self._starved_since is None:
+            self._starved_since = now
+        if self._said_capacity or now - self._starved_since < CAPACITY_S:
             return
         self._said_capacity = True
         log.warning(

@@ -11,6 +11,7 @@ import zenoh
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, open_session, session_config
 from evo_iupg.common.transport.wire import SCHEMA_VERSION, encode
+from evo_iupg.master import service
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.rundir import read_events
@@ -132,13 +133,16 @@ def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     assert summary["evaluations"] == 30 and good.stats.jobs >= 30
 
 
-def test_more_workers_than_the_population_keeps_busy_finish_the_run_and_it_is_said(tmp_path):
-    sets = {"budget.evaluations": "120", "threshold": "0.99", "population": "6"}
+def test_more_workers_than_the_population_keeps_busy_finish_the_run_and_it_is_said(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setattr(service, "CAPACITY_S", 0.1)  # the run is short
+    sets = {"budget.evaluations": "400", "threshold": "0.99", "population": "6"}
     summary, _ = serve(tmp_path, sets, n_workers=12)
-    assert summary["evaluations"] == 120  # no deadlock, nothing lost
+    assert summary["evaluations"] == 400  # no deadlock, nothing lost
     events = read_events(tmp_path / "run")
     accepted = [e["job_id"] for e in events if e["type"] == "evaluation"]
-    assert len(accepted) == len(set(accepted)) == 120
+    assert len(accepted) == len(set(accepted)) == 400
     assert summary["peak_jobs_out"] <= 6 < summary["workers_seen"] == 12
     said = [e for e in events if e["type"] == "capacity"]
     assert len(said) == 1 and said[0]["workers"] > said[0]["jobs_out"]
