@@ -221,11 +221,6 @@ class ParetoShapingGA(Search):
             for m in self.population
             if m.state in (STOPPED, STALE) or (m.state == FULL and m.slot not in front_set)
         ]  # the overwritable members, in slot order (inlined: this runs once per job)
-        if not pool and any(m.state == PENDING for m in self.population):
-            # every dominated slot has a job out (more workers than the population can keep
-            # busy): wait for one to come back rather than overwrite the front for want of
-            # room. A serial run never gets here, so its history is unchanged.
-            return None
         parent = self.population[front[int(self.rng.integers(len(front)))]]
         if pool:
             slot = pool[int(self.rng.integers(len(pool)))]

@@ -477,9 +477,10 @@ class MasterService:
             return
         self._said_capacity = True
         log.warning(
-            "%d workers, but the search can keep only %d jobs out (population %s: a job per "
-            "dominated slot); the others wait. A larger population keeps more workers busy.",
+            "%d workers, but for %.0f s the search had only %d jobs to hand out (population %s);"
+            " the others wait. A larger population keeps more workers busy.",
             alive,
+            CAPACITY_S,
             len(self.in_flight),
             self.spec.config.get("population", "?"),
         )

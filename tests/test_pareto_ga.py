@@ -108,27 +108,3 @@ def test_duplicates_and_requeues_are_handled_once():
     ga.tell(res2)  # and twice: dropped
     assert ga.counters.evaluations == 1 and ga.counters.unknown_results == 2
     assert ga.counters.requeued_jobs == 1
-
-
-def test_with_every_dominated_slot_out_the_ga_waits_instead_of_overwriting_the_front():
-    """More workers than the population can keep busy: once every overwritable slot has a
-    job out, ask() gives nothing (the service says why) rather than shrink the front."""
-    s = spec("both", threshold=0.99, population=6)
-    task, ga = build(s)
-    for _ in range(6):  # the initial population, evaluated: a front and dominated slots
-        ga.tell(evaluate(task, ga.ask(), s.seed, s.stopping))
-    front = set(ga.front.sorted_keys())
-    assert 0 < len(front) < 6
-    out = []
-    for _ in range(20):  # many hungry workers, no result coming back
-        job = ga.ask()
-        if job is None:
-            break
-        out.append(job)
-    assert ga.ask() is None
-    assert len(out) == 6 - len(front)  # one job per dominated slot, no more
-    assert set(ga.front.sorted_keys()) == front  # nothing overwritten for want of room
-    assert not [e for e in ga.events if e["type"] == "front_shrink"]
-    for job in out:  # the results come back and the GA goes on
-        ga.tell(evaluate(task, job, s.seed, s.stopping))
-    assert ga.ask() is not None
