@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import time
@@ -58,12 +59,16 @@ def run(
             for i in range(workers)
         ]
         cpu0, wall0 = time.process_time(), time.perf_counter()
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)  # workers of earlier rows
+        children_cpu0 = before.ru_utime + before.ru_stime
         try:
             summary = master.run()
         finally:
             master.close()
         master_cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
         outs = [p.communicate(timeout=120)[0] for p in procs]
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        workers_cpu_s = after.ru_utime + after.ru_stime - children_cpu0
         evals = [e for e in read_events(Path(tmp) / "run") if e["type"] == "evaluation"]
     span = evals[-1]["master_wall_s"] - evals[0]["master_wall_s"]
     # many workers take a while to start on two cores: the steady rate is the one after
@@ -91,6 +96,9 @@ def run(
         "steady_evaluations": len(steady),
         "master_cpu_share": master_cpu_s / wall_s,
         "master_cpu_ms_per_job": 1e3 * master_cpu_s / max(1, summary["evaluations"]),
+        # the workers' CPU includes their start-up (imports, session), which 64 of them pay
+        "workers_cpu_ms_per_job": 1e3 * workers_cpu_s / max(1, summary["evaluations"]),
+        "cores_busy": (master_cpu_s + workers_cpu_s) / wall_s,
         "peak_jobs_out": summary.get("peak_jobs_out"),
         "wait_p50_ms": sorted(p50 for p50, _ in waits)[len(waits) // 2] if waits else None,
         "wait_p99_ms": max((p99 for _, p99 in waits), default=None),
@@ -105,9 +113,10 @@ def scale(counts: list[int], extra: list[str], trivial_jobs: int, symreg_generat
     symreg_sets = {"generations": str(symreg_generations)}  # population 40, as the preset
     print(
         "| jobs | workers | jobs/s, all workers in | jobs/s, whole run | master CPU share | "
-        "master CPU ms/job | most jobs out | wait p50 / worst p99 (ms) |"
+        "master CPU ms/job | workers' CPU ms/job | cores busy | most jobs out | "
+        "wait p50 / worst p99 (ms) |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for kind, task, sets in (
         ("trivial (pop 200)", "trivial:TrivialTask", trivial_sets),
         ("symreg tiny (pop 40)", "symreg", symreg_sets),
@@ -118,10 +127,11 @@ def scale(counts: list[int], extra: list[str], trivial_jobs: int, symreg_generat
             print(
                 f"| {kind} | {n} | {steady:.0f} | {r['jobs_per_s']:.0f} | "
                 f"{100 * r['master_cpu_share']:.0f} % | {r['master_cpu_ms_per_job']:.3f} | "
+                f"{r['workers_cpu_ms_per_job']:.2f} | {r['cores_busy']:.2f} | "
                 f"{r['peak_jobs_out']} | {r['wait_p50_ms']:.2f} / {r['wait_p99_ms']:.1f} |"
                 if steady
                 else f"| {kind} | {n} | (workers still starting at the end) | "
-                f"{r['jobs_per_s']:.0f} | | | | |",
+                f"{r['jobs_per_s']:.0f} | | | | | | |",
                 flush=True,
             )
 

@@ -94,7 +94,7 @@ class ParetoShapingGA(Search):
         self._reeval_outstanding: set[int] = set()
         self._retry_queue: deque[Job] = deque()
         self._slot_of_job: dict[int, int] = {}
-        self._front_texts: dict[tuple[int, bytes], str] = {}  # see _record_front
+        self._recorded: dict[int, str] = {}  # the front as last hashed (_record_front)
         self._event("start", training_set=list(self.training_set))
 
     # ------------------------------------------------------------------ helpers
@@ -110,31 +110,24 @@ class ParetoShapingGA(Search):
             return None
         return self.epoch, self.base, self.front_version, self.front_matrix()
 
-    def __getstate__(self) -> dict[str, Any]:
-        state = super().__getstate__()
-        state.pop("_front_texts", None)  # a cache: not part of the checkpoint
-        return state
-
     def _record_front(self) -> None:
+        """Hash the front's change: (epoch, base, and for every slot whose member or fitness
+        changed, its genome id and fitness or its leaving). From the empty front the changes
+        determine every front in turn, so equal hashes still mean equal front histories, and
+        the cost per change no longer grows with the front."""
         self.front_version += 1
+        recorded = self.__dict__.setdefault("_recorded", {})  # slot -> text last hashed
         parts = [f"epoch={self.epoch};base={self.base}"]
-        # a member's text is made once, not at every change of a large front: it is the
-        # master's largest per-job cost otherwise (float.hex of every value of every member)
-        texts = self.__dict__.setdefault("_front_texts", {})
-        for slot in self.front.sorted_keys():
-            genome_id = self.population[slot].genome_id
-            fitness = self.front.fitness_of(slot)
-            key = (genome_id, fitness.tobytes())
-            text = texts.get(key)
-            if text is None:
-                text = texts[key] = f"{genome_id}:{','.join(float(x).hex() for x in fitness)}"
-            parts.append(text)
-        if len(texts) > 4 * len(parts) + 64:  # forget members long gone
-            live = {
-                (self.population[s].genome_id, self.front.fitness_of(s).tobytes())
-                for s in self.front.sorted_keys()
-            }
-            self._front_texts = {k: v for k, v in texts.items() if k in live}
+        for slot in sorted(self.front.drain_touched()):
+            if slot in self.front:
+                fitness = self.front.fitness_of(slot)
+                genome_id = self.population[slot].genome_id
+                text = f"{slot}:{genome_id}:{','.join(float(x).hex() for x in fitness)}"
+                if recorded.get(slot) != text:
+                    recorded[slot] = text
+                    parts.append("+" + text)
+            elif recorded.pop(slot, None) is not None:
+                parts.append(f"-{slot}")
         self._history.update(("|".join(parts) + "\n").encode())
 
     def front_members(self) -> list[Member]:

@@ -195,7 +195,10 @@ class Search(ABC):
             self.history_at[n] = self._history.hexdigest()
         if self.done:
             return
-        reason = self.budget.exhausted(self.counters, self.wall_s(), self.cpu_s())
+        # reading this process's CPU time costs tens of microseconds with the transport's
+        # threads running: only when a CPU budget is set
+        cpu = self.cpu_s() if self.budget.cpu_s else 0.0
+        reason = self.budget.exhausted(self.counters, self.wall_s(), cpu)
         if reason:
             self.done, self.stop_reason = True, reason
             self._event("budget", reason=reason)

@@ -108,3 +108,41 @@ def test_duplicates_and_requeues_are_handled_once():
     ga.tell(res2)  # and twice: dropped
     assert ga.counters.evaluations == 1 and ga.counters.unknown_results == 2
     assert ga.counters.requeued_jobs == 1
+
+
+def test_the_hashed_front_changes_rebuild_every_front_of_the_run():
+    """The history hash takes each front change, not each whole front: replaying the hashed
+    changes from the empty front must give the GA's front at every record."""
+    s = spec("both", threshold=0.6)
+    task, ga = build(s)
+    records, fronts = [], []
+    update = ga._history.update
+
+    def capture(record: bytes) -> None:
+        text = record.decode()
+        if text.startswith("epoch="):  # a front record (shaping writes its own kind)
+            records.append(text)
+            fronts.append(
+                {
+                    slot: f"{ga.population[slot].genome_id}:"
+                    + ",".join(float(x).hex() for x in ga.front.fitness_of(slot))
+                    for slot in ga.front.sorted_keys()
+                }
+            )
+        update(record)
+
+    ga._history.update = capture
+    for _ in range(5000):
+        if ga.done:
+            break
+        ga.tell(evaluate(task, ga.ask(), s.seed, s.stopping))
+    assert len(records) > 50 and len(ga.training_set) >= 2  # fronts came and went, reshaped
+    replayed: dict[int, str] = {}
+    for text, front in zip(records, fronts, strict=True):
+        for change in text.strip().split("|")[1:]:
+            if change.startswith("-"):
+                del replayed[int(change[1:])]
+            else:
+                slot, rest = change[1:].split(":", 1)
+                replayed[int(slot)] = rest
+        assert replayed == front

@@ -70,6 +70,12 @@ class Front:
         self.rule = check_rule(rule)
         self._members: dict[int, np.ndarray] = {}
         self._cache: tuple[list[int], np.ndarray] | None = None  # sorted keys and matrix
+        self._touched: set[int] = set()  # keys added, removed or replaced since the last drain
+
+    def __setstate__(self, state: dict) -> None:
+        # a front pickled before keys were tracked: count every member as changed
+        self.__dict__.update(state)
+        self.__dict__.setdefault("_touched", set(self._members))
 
     def __len__(self) -> int:
         return len(self._members)
@@ -81,7 +87,7 @@ class Front:
         # the master asks for these once per job; members change far less often
         if self._cache is None:
             keys = sorted(self._members)
-            matrix = np.vstack([self._members[k] for k in keys]) if keys else np.zeros((0, 0))
+            matrix = np.array([self._members[k] for k in keys]) if keys else np.zeros((0, 0))
             self._cache = (keys, matrix)
         return self._cache
 
@@ -114,15 +120,25 @@ class Front:
             del self._members[k]
         self._members[key] = f
         self._cache = None
+        self._touched.update(evicted)
+        self._touched.add(key)
         return True, evicted
 
     def remove(self, key: int) -> None:
         if self._members.pop(key, None) is not None:
             self._cache = None
+            self._touched.add(key)
+
+    def drain_touched(self) -> set[int]:
+        """The keys whose membership or fitness may have changed since the last call."""
+        touched, self._touched = self._touched, set()
+        return touched
 
     def rebuild(self, points: Iterable[tuple[int, np.ndarray]]) -> None:
         """Replace the front by the non-dominated subset of ``points``."""
         items = [(k, np.asarray(f, dtype=np.float64)) for k, f in points]
+        self._touched.update(self._members)
+        self._touched.update(k for k, _ in items)
         self._members = {}
         self._cache = None
         if not items:
