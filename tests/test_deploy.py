@@ -96,7 +96,12 @@ def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     endpoint = f"tls/127.0.0.1:{free_loopback_port()}"
     keys = Keys("locked")
     spec = resolve_spec(
-        "synthetic:SyntheticTask", "tiny", "both", None, {"budget.evaluations": "40"}, seed=1
+        "synthetic:SyntheticTask",
+        "tiny",
+        "both",
+        None,
+        {"budget.evaluations": "40", "threshold": "0.99"},  # no success before the budget
+        seed=1,
     )
     master_cfg = session_config("peer", [endpoint], [], localise("master-locked.json5", tmp_path))
     master = MasterService(spec, tmp_path / "run", keys, master_cfg, show_progress=False)
