@@ -109,11 +109,20 @@ def test_a_robot_near_the_target_scores_higher(monkeypatch):
     task.close()
 
 
+# Targets within reach and a short sensor range: values start near 0.5 and spread, so the
+# front rises far enough above weak children that their bound falls below it before their
+# last environment. With the tiny preset's own 10 m targets every front sits near 0.05 and
+# the first dominated point always falls in the last environment: no between stop to test.
+REACHABLE = ["target_distance=1.5", "sensor_range=3", "thresholds=0.55,0.55,0.55"]
+
+
 @pytest.fixture(scope="module")
 def exactness_pair(tmp_path_factory):
     root = tmp_path_factory.mktemp("quad")
     args = ["run", "quadruped", "--preset", "tiny", "--seed", "1", "--workers", "0"]
-    args += ["--deterministic", "--quiet"]
+    args += ["--deterministic", "--quiet", "--set", "budget.evaluations=100"]
+    for item in REACHABLE:
+        args += ["--set", item]
     out = {}
     for mode in ("none", "both"):
         res = evo(*args, "--stopping", mode, "--out", str(root / mode))
@@ -128,7 +137,9 @@ def test_exactness_pair_through_the_cli(exactness_pair):
     assert a["front_history_sha256"] == b["front_history_sha256"]
     assert b["steps_simulated"] < a["steps_simulated"]
     assert a["steps_by_variant"]["ws1bs1"] == b["steps_simulated"]
-    assert len(b["conquered"]) >= 1  # shaping happened
+    assert len(b["conquered"]) >= 2  # shaping happened: there were environments to cut
+    variant = a["steps_by_variant"]
+    assert variant["ws0bs1"] < variant["ws0bs0"]  # between stopping cut whole environments
 
 
 def test_replay_reproduces_the_logged_fitness_and_renders(exactness_pair, tmp_path):

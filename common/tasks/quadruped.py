@@ -94,6 +94,12 @@ class QuadrupedTask(SimulatedTask):
         "robot.motor_gain": Field(float, 0.1, 0.001, 1.0, "position gain of the motors"),
         "robot.friction": Field(float, 1.2, 0.0, 10.0, "lateral friction of feet and ground"),
         "sensor_noise": Field(float, 0.01, 0.0, 0.5, "tactile flip probability per step"),
+        "target_distance": Field(
+            float, TARGET_DISTANCE, 0.5, 100.0, "distance of each target from the start (m)"
+        ),
+        "sensor_range": Field(
+            float, SENSOR_RANGE, 0.1, 100.0, "distance at which a distance sensor reads 0 (m)"
+        ),
     }
     presets: ClassVar[dict[str, dict[str, Any]]] = {
         "paper": PAPER_ROBOT_PRESET,
@@ -141,6 +147,8 @@ class QuadrupedTask(SimulatedTask):
             friction=float(config["robot.friction"]),
         )
         self.flip_probability = float(config["sensor_noise"])
+        self.target_distance = float(config["target_distance"])
+        self.sensor_range = float(config["sensor_range"])
         self.space = SHAPE.space()
         lo = np.array([lim[0] for lim in JOINT_LIMITS])
         hi = np.array([lim[1] for lim in JOINT_LIMITS])
@@ -170,7 +178,7 @@ class QuadrupedTask(SimulatedTask):
         cid = sim.cid
         sim.ground(self.body.friction)
         robot = build_robot(cid, self.body, visual)
-        tx, ty = target_position(env_id)
+        tx, ty = target_position(env_id, self.target_distance)
         shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=0.5, height=1.0, physicsClientId=cid)
         vis = (
             p.createVisualShape(
@@ -219,7 +227,7 @@ class QuadrupedTask(SimulatedTask):
         # the whole episode's tactile flips, drawn up front: a stopped evaluation has used a
         # prefix of exactly the noise a full one sees
         flips = (rng.random((t, 4)) < self.flip_probability).tolist()
-        tx, ty = target_position(env_id)
+        tx, ty = target_position(env_id, self.target_distance)
         joints = list(range(len(JOINT_NAMES)))
         forces = [self.body.motor_force] * len(joints)
         gains = [self.body.motor_gain] * len(joints)
@@ -231,7 +239,7 @@ class QuadrupedTask(SimulatedTask):
         set_motors = p.setJointMotorControlArray
         step = self.sim.stepper()
         position_control = p.POSITION_CONTROL
-        inv_range = 1.0 / SENSOR_RANGE
+        inv_range = 1.0 / self.sensor_range
         sensors = [0.0] * N_SENSORS
         for j in range(t):
             touching = {c[3] for c in get_contacts(bodyA=robot, physicsClientId=cid)}
