@@ -20,6 +20,8 @@ import numpy as np
 from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant, variant_steps
 from evo_iupg.common.core.jobs import Job, Result
 
+CPU_CLOCK_S = 0.01  # the run's CPU clock is read at most this often (cpu_s)
+
 
 @dataclass
 class Counters:
@@ -195,10 +197,7 @@ class Search(ABC):
             self.history_at[n] = self._history.hexdigest()
         if self.done:
             return
-        # reading this process's CPU time costs tens of microseconds with the transport's
-        # threads running: only when a CPU budget is set
-        cpu = self.cpu_s() if self.budget.cpu_s else 0.0
-        reason = self.budget.exhausted(self.counters, self.wall_s(), cpu)
+        reason = self.budget.exhausted(self.counters, self.wall_s(), self.cpu_s())
         if reason:
             self.done, self.stop_reason = True, reason
             self._event("budget", reason=reason)
@@ -207,13 +206,21 @@ class Search(ABC):
     def _start_clocks(self) -> None:
         self._wall0 = time.perf_counter()
         self._cpu0 = time.process_time()
+        self._cpu_read = (self._wall0, self._cpu0)  # (when, what) the CPU clock last said
 
     def wall_s(self) -> float:
         return time.perf_counter() - self._wall0
 
     def cpu_s(self) -> float:
-        """CPU seconds of this process plus those reported by remote workers."""
-        return time.process_time() - self._cpu0 + self.counters.remote_cpu_s
+        """CPU seconds of this process plus those reported by remote workers. This process's
+        clock is read at most every CPU_CLOCK_S: with the transport's threads running a read
+        costs 50-100 us, more than the rest of a cheap job's master work."""
+        now = time.perf_counter()
+        at, cpu = self._cpu_read
+        if now - at >= CPU_CLOCK_S:
+            cpu = time.process_time()
+            self._cpu_read = (now, cpu)
+        return cpu - self._cpu0 + self.counters.remote_cpu_s
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -221,6 +228,7 @@ class Search(ABC):
         # this process's CPU only: the workers' share lives on in counters.remote_cpu_s
         state["_elapsed"] = (self.wall_s(), time.process_time() - self._cpu0)
         del state["_wall0"], state["_cpu0"]
+        state.pop("_cpu_read", None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -228,6 +236,7 @@ class Search(ABC):
         self.__dict__.update(state)
         self._wall0 = time.perf_counter() - wall
         self._cpu0 = time.process_time() - cpu
+        self._cpu_read = (time.perf_counter(), self._cpu0 + cpu)
         self.task = None
 
     def attach(self, task: Any) -> None:
