@@ -1,8 +1,9 @@
 """``evo-worker``: pull jobs from a master over Zenoh, evaluate them, send results back.
 
 The worker is a Zenoh client: it holds a liveliness token (the master requeues its jobs when
-the token goes), pulls one job at a time with ``get`` on the master's queryable (so each job
-reaches exactly one worker), and while evaluating polls a depth-1 ring channel for the newest
+the token goes), pulls jobs with ``get`` on the master's queryable (so each job reaches
+exactly one worker; a batch of about ``BATCH_S`` of work, one job when jobs are slower than
+that), and while evaluating polls a depth-1 ring channel for the newest
 front of the job's epoch and base, between steps and without blocking: stopping uses the live
 front. A heartbeat at most every ``heartbeat_s`` keeps the job's lease alive. When the master
 goes away the worker keeps asking; Zenoh reconnects by itself when it comes back.
