@@ -163,6 +163,9 @@ class Proc:
         return self.killed_at is None and self.popen.poll() is None
 
 
+SOAK_BATCH = 2  # the workers' --max-batch
+
+
 @dataclass
 class Restart:
     index: int
@@ -251,7 +254,9 @@ class Soak:
         self._n_workers += 1
         name = f"w{self._n_workers}"
         args = [*command("evo-worker"), "--run-id", self.run_id, "--connect", self.endpoint]
-        args += ["--id", name]
+        # batches of at most SOAK_BATCH: batching is exercised (a fast machine makes these
+        # jobs cheaper than a worker's 10 ms batch) and "jobs held per worker" stays tight
+        args += ["--id", name, "--max-batch", str(SOAK_BATCH)]
         proc = self._spawn("worker", name, args)
         self.workers.append(proc)
         return proc
@@ -672,7 +677,7 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
             and search.population[s].genome_id not in reeval_out
         ]
         holders = Counter((state.get("holders") or {}).values())
-        crowded = {w: n for w, n in holders.items() if n > 2}
+        crowded = {w: n for w, n in holders.items() if n > 2 * SOAK_BATCH}
         # a job the search counts as out but no lease covers would never be requeued
         unleased = sorted(set(search.jobs) - set(state.get("holders") or {}))
         table = set(getattr(search, "_slot_of_job", {}))
@@ -693,7 +698,8 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
             f"{len(table)} entries for {len(expected_table)} jobs out; {len(search.jobs)} in "
             f"flight, held by {len(holders)} workers, most by one "
             f"{max(holders.values(), default=0)}"
-            f" (allowed 2: running and prefetched){f'; crowded {crowded}' if crowded else ''}; "
+            f" (allowed {2 * SOAK_BATCH}: a running and a prefetched batch)"
+            f"{f'; crowded {crowded}' if crowded else ''}; "
             f"out without a lease {unleased[:5]}",
         )
         fates, unfinished = requeue_fates(events, pending, abandoned)
