@@ -928,21 +928,18 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
     }
 
 
-def _commit() -> str:
+def _git(*args: str) -> str:
     here = Path(__file__).resolve().parent.parent
+    out = subprocess.run(
+        ["git", "-C", str(here), *args], capture_output=True, text=True, check=True
+    )
+    return out.stdout.strip()
+
+
+def _commit() -> str:
     try:
-        sha = subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
+        sha = _git("rev-parse", "--short", "HEAD")
+        dirty = _git("status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return sha + ("+dirty" if dirty else "")
