@@ -153,7 +153,8 @@ def budget_text(snap: Snapshot) -> str:
         return "no limit set"
     name, used, limit = binding
     fraction = budget_fraction(snap) or 0.0
-    eta = format_duration(eta_s(fraction, snap.wall_s))
+    # before the first evaluation the rate is start-up time only: no honest ETA yet
+    eta = format_duration(eta_s(fraction, snap.wall_s) if snap.evaluations else None)
     return f"{name} {_amount(name, used)}/{_amount(name, limit)} {100.0 * fraction:.0f}%  ETA {eta}"
 
 

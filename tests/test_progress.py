@@ -63,6 +63,10 @@ def test_the_binding_budget_is_the_limit_with_the_largest_fraction_used():
     assert rows(snap(wall_s=0.0, limits={"steps": (0.0, 500.0)}))["budget"] == (
         "steps 0/500 0%  ETA ?"
     )
+    # start-up CPU before the first evaluation is in: extrapolating it would say hundreds of hours
+    assert rows(snap(evaluations=0, limits={"cpu": (0.3, 108000.0)}))["budget"] == (
+        "cpu 0:00:00/30:00:00 0%  ETA ?"
+    )
     assert rows(snap(limits={}))["budget"] == "no limit set"
 
 
