@@ -146,11 +146,21 @@ class ParetoShapingGA(Search):
             if name == "parent":
                 out[name] = parent_order(self.training_set, member.parent_values)
             elif name == "population":
-                fronts = [m.values for m in self.front_members()]
-                out[name] = population_order(self.training_set, fronts)
+                out[name] = self._population_order()
             else:
                 out[name] = ORDERS[name](self.training_set)
         return out
+
+    def _population_order(self) -> tuple[int, ...]:
+        # a function of the front members' values on the training set, which change only with
+        # the front (its version) or the set; the master needs it once per job
+        key = (self.front_version, len(self.training_set))
+        cached = self.__dict__.get("_population_cache")
+        if cached is None or cached[0] != key:
+            fronts = [m.values for m in self.front_members()]
+            cached = (key, population_order(self.training_set, fronts))
+            self._population_cache = cached
+        return cached[1]
 
     def _job(
         self,

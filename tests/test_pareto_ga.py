@@ -146,3 +146,23 @@ def test_the_hashed_front_changes_rebuild_every_front_of_the_run():
                 slot, rest = change[1:].split(":", 1)
                 replayed[int(slot)] = rest
         assert replayed == front
+
+
+def test_the_cached_population_order_is_the_order_of_the_front_at_every_job():
+    """The master reuses the population order until the front or the training set changes:
+    at every job it must equal the order recomputed from the front members' values now."""
+    from evo_iupg.common.core.ordering import population_order
+
+    s = spec("none", order="population")  # none: every order is accounted
+    task, ga = build(s)
+    asked = 0
+    for _ in range(5000):
+        if ga.done:
+            break
+        job = ga.ask()
+        if job.kind != "reeval":
+            asked += 1
+            fresh = population_order(ga.training_set, [m.values for m in ga.front_members()])
+            assert job.orders["population"] == fresh == job.envs
+        ga.tell(evaluate(task, job, s.seed, s.stopping))
+    assert asked > 50 and len(ga.training_set) >= 3  # many jobs across several set sizes
