@@ -228,6 +228,26 @@ def test_arm_exactness_pair_for_all_three_objectives(arm_pair):
     assert len(b["training_set"]) >= 2  # shaping grew the set, so A coupled environments
 
 
+# Categorisation alone (A, the coupled objective), seed 3: by the 74th evaluation the front
+# stands far enough above a weak child that its bound is dominated before its last environment.
+# On 111 the first dominated point always falls in the last environment (G and L tie near 0).
+BETWEEN = ["--set", "objectives=010", "--set", "budget.evaluations=80", "--seed", "3"]
+
+
+def test_arm_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
+    args = ["run", "arm", "--preset", "tiny", *BETWEEN, "--workers", "0", "--deterministic"]
+    runs = {}
+    for mode in ("none", "both"):
+        res = evo(*args, "--quiet", "--stopping", mode, "--out", str(tmp_path / mode))
+        assert res.returncode == 0, res.stderr
+        runs[mode] = json.loads((tmp_path / mode / "summary.json").read_text())
+    a, b = runs["none"], runs["both"]
+    assert a["front_history_sha256"] == b["front_history_sha256"]
+    assert a["steps_by_variant"]["ws1bs1"] == b["steps_simulated"] < a["steps_simulated"]
+    variant = a["steps_by_variant"]
+    assert variant["ws0bs1"] < variant["ws0bs0"]  # between stopping cut whole environments
+
+
 def test_arm_replay_reproduces_and_renders(arm_pair, tmp_path):
     gif = tmp_path / "arm.gif"
     res = evo("replay", str(arm_pair / "both"), "--gif", str(gif))
