@@ -645,14 +645,16 @@ def test_one_figure_per_depth_and_depth_7_by_default(tmp_path):
 
 
 # ------------------------------------------- cost files and campaigns of real tiny runs
-ROBOT_RUNS = [(seed, mode) for seed in (1, 2) for mode in ("none", "both")]
+# 140 evaluations: seed 1 conquers all 12 environments by its 138th, seed 6 four by its 52nd
+# (one budget for all: the report groups runs by their config)
+ROBOT_SEEDS = (1, 6)
+ROBOT_RUNS = [(seed, mode) for seed in ROBOT_SEEDS for mode in ("none", "both")]
 
 
 @pytest.fixture(scope="module")
 def robot_runs(tmp_path_factory):
-    """Real quadruped runs: tiny preset (200 evaluations, so that both seeds conquer at least
-    4 environments; seed 1 conquers all 12), seeds 1 and 2, without and with stopping; each
-    with the cost.json write_cost_table makes."""
+    """Real quadruped runs: tiny preset, seeds 1 and 6, without and with stopping; each with
+    the cost.json write_cost_table makes."""
     root = tmp_path_factory.mktemp("robots")
     dirs = {}
     for seed, mode in ROBOT_RUNS:
@@ -660,7 +662,7 @@ def robot_runs(tmp_path_factory):
         res = evo(
             "run", "quadruped", "--preset", "tiny", "--workers", "0", "--deterministic",
             "--seed", str(seed), "--stopping", mode, "--quiet", "--out", str(out),
-            "--set", "budget.evaluations=200",
+            "--set", "budget.evaluations=140",
         )  # fmt: skip
         assert res.returncode == 0, res.stderr
         assert write_cost_table(out) == out / COST_FILE
@@ -701,9 +703,9 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
         ]
         events[key] = envs
     assert read(robot_runs[(1, "none")] / COST_FILE)["success"] is True
-    assert len(read(robot_runs[(2, "both")] / COST_FILE)["conquered"]["k"]) >= 4
+    assert len(read(robot_runs[(6, "both")] / COST_FILE)["conquered"]["k"]) >= 4
     # the counterfactual of the run without stopping is what the run with stopping evaluated
-    for seed in (1, 2):
+    for seed in ROBOT_SEEDS:
         none, both = events[(seed, "none")], events[(seed, "both")]
         assert none["envs_by_variant"] == both["envs_by_variant"]
         assert none["envs_by_variant"]["ws1bs1"] == both["envs_started"]
@@ -875,7 +877,7 @@ def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
         index["runs"][0]["status"] = "running"
         (root / "campaign.json").write_text(json.dumps(index))
     elif case == "foreign cost":
-        shutil.copy(robot_runs[(2, "none")] / COST_FILE, run_dir / COST_FILE)
+        shutil.copy(robot_runs[(6, "none")] / COST_FILE, run_dir / COST_FILE)
         (run_dir / "events.jsonl").unlink()
     needle = {
         "not json": "campaign.json: unreadable (JSONDecodeError",

@@ -209,23 +209,17 @@ def test_random_hands_barely_see_the_object():
 
 
 @pytest.fixture(scope="module")
-def arm_pair(tmp_path_factory):
-    root = tmp_path_factory.mktemp("arm")
+def arm_run(tmp_path_factory):
+    """A tiny run of all three objectives with stopping (its exactness pairs, under every
+    order and both dominance rules, are in tests/test_orders.py)."""
+    out = tmp_path_factory.mktemp("arm") / "both"
     args = ["run", "arm", "--preset", "tiny", "--set", "objectives=111", "--seed", "1"]
-    args += ["--workers", "0", "--deterministic", "--quiet"]
-    for mode in ("none", "both"):
-        res = evo(*args, "--stopping", mode, "--out", str(root / mode))
-        assert res.returncode == 0, res.stderr
-    return root
-
-
-def test_arm_exactness_pair_for_all_three_objectives(arm_pair):
-    a = json.loads((arm_pair / "none" / "summary.json").read_text())
-    b = json.loads((arm_pair / "both" / "summary.json").read_text())
-    assert a["front_history_sha256"] == b["front_history_sha256"]
-    assert b["steps_simulated"] < a["steps_simulated"]
-    assert a["steps_by_variant"]["ws1bs1"] == b["steps_simulated"]
-    assert len(b["training_set"]) >= 2  # shaping grew the set, so A coupled environments
+    args += ["--workers", "0", "--deterministic", "--quiet", "--stopping", "both"]
+    res = evo(*args, "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["training_set"]) >= 2  # shaping grew the set, so A coupled environments
+    return out
 
 
 # Categorisation alone (A, the coupled objective), seed 3: by the 74th evaluation the front
@@ -248,9 +242,9 @@ def test_arm_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
     assert variant["ws0bs1"] < variant["ws0bs0"]  # between stopping cut whole environments
 
 
-def test_arm_replay_reproduces_and_renders(arm_pair, tmp_path):
+def test_arm_replay_reproduces_and_renders(arm_run, tmp_path):
     gif = tmp_path / "arm.gif"
-    res = evo("replay", str(arm_pair / "both"), "--gif", str(gif))
+    res = evo("replay", str(arm_run), "--gif", str(gif))
     assert res.returncode == 0, res.stderr + res.stdout
     assert "= logged" in res.stdout and "!=" not in res.stdout
     assert gif.read_bytes()[:3] == b"GIF"
