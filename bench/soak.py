@@ -17,8 +17,9 @@ of events.jsonl and checkpoint.pkl), it checks:
   flight, in the retry queue, or an initial genome not yet issued); every requeued job is
   finished (a later accepted evaluation of its genome with a higher attempt), still out at the
   end, or void (its epoch ended: a shaping event after the requeue, or its genome was made stale
-  by one before); with no shaping the attempts add up exactly (accepted attempts + those still
-  out = requeued_jobs + void_stops);
+  by one before); every requeue is logged (as many requeue events as ``requeued_jobs``, those
+  a resumed master issues again included); with no shaping the attempts add up exactly
+  (accepted attempts + those still out = requeued_jobs + void_stops);
 - RSS flat after warm-up (growth < 10 % per process lineage, a replaced worker being a new
   lineage; the master also across its incarnations), open fds flat, the event log growing with
   the evaluations (bytes per evaluation constant) and the checkpoint not growing with them;
@@ -26,7 +27,7 @@ of events.jsonl and checkpoint.pkl), it checks:
   exits by itself.
 
 It prints a compact table and writes the figures as JSON (``--out-json``); exit status 1 when
-an invariant fails. Not part of the test suite (tests/test_soak.py runs a 90 s version):
+an invariant fails. Not part of the test suite (tests/test_soak.py runs a 60 s version):
 
     python bench/soak.py                            # 30 minutes, 3 workers
     python bench/soak.py --minutes 10 --out-json soak.json
@@ -174,7 +175,6 @@ class Restart:
     recovered_at: float | None = None
     evaluations_at_kill: int = 0  # in the log when the master died
     checkpoint_evaluations: int = 0  # what the resume restarts from
-    checkpoint_jobs: int = 0  # in flight in that checkpoint: requeued on resume
     log_bytes_at_kill: int = 0
     prefix_evaluations: int = 0  # evaluation events in the log before the checkpoint's offset
     stalled: bool = False  # no evaluation for stall_s after the resume
@@ -297,7 +297,6 @@ class Soak:
             state = read_checkpoint(self.run_dir)
         search = state["search"]
         r.checkpoint_evaluations = int(search.counters.evaluations)
-        r.checkpoint_jobs = len(search.jobs)
         offset = int(state["events_offset"])
         r.prefix_evaluations = count_evaluations(self.events_path, offset)
         r.cut_eval_wall_s = tail_evaluation_wall_s(self.events_path, offset)
@@ -721,13 +720,11 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
             f"void_stops {summary.get('void_stops')} = {retries}"
             + (" (not exact with shaping: a shaping event drops jobs)" if shaped else ""),
         )
-        silent = sum(
-            r.checkpoint_jobs
-            for r in soak.restarts
-            if any(
-                e["type"] == "resume" and e["evaluations"] == r.checkpoint_evaluations
-                for e in events
-            )
+        check(
+            "every requeue logged",
+            kinds["requeue"] == summary.get("requeued_jobs"),
+            f"{kinds['requeue']} requeue events; requeued_jobs {summary.get('requeued_jobs')} "
+            "(a resumed master logs the jobs it issues again, why 'resumed')",
         )
         figures_jobs = {
             "genomes_created": len(created),
@@ -736,7 +733,6 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
             "requeue_events": kinds["requeue"],
             "requeue_why": dict(Counter(e["why"] for e in events if e["type"] == "requeue")),
             "requeue_fates": dict(fates),
-            "requeued_on_resume": silent,
         }
     else:
         check("no job lost", False, "no final checkpoint")

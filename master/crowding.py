@@ -167,7 +167,7 @@ class DeterministicCrowding(Search):
         self._target_of_job[job.job_id] = (role, index)
         return job
 
-    def requeue(self, job_id: int) -> bool:
+    def _requeue(self, job_id: int) -> bool:
         job = self.jobs.pop(job_id, None)
         if job is None:
             return False

@@ -251,7 +251,7 @@ class ParetoShapingGA(Search):
         del self._slot_of_job[old.job_id]
         return job
 
-    def requeue(self, job_id: int) -> bool:
+    def _requeue(self, job_id: int) -> bool:
         """Hand an in-flight job out again (its worker vanished or its lease ran out)."""
         job = self.jobs.pop(job_id, None)
         if job is None:

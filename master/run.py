@@ -135,8 +135,14 @@ def default_out_dir(spec: RunSpec) -> Path:
     return Path("runs") / f"{spec.task_name}-s{spec.seed}-{spec.stopping.name}-{stamp}"
 
 
-def restore_search(spec: RunSpec, state: dict[str, Any], rundir: RunDir) -> tuple[Task, Search]:
-    """The search of a checkpoint, with its task rebuilt and the log cut back to match it."""
+def restore_search(
+    spec: RunSpec, state: dict[str, Any], rundir: RunDir, **resume: Any
+) -> tuple[Task, Search]:
+    """The search of a checkpoint, with its task rebuilt and the log cut back to match it.
+
+    Logs a ``resume`` event (with the ``resume`` fields) and then a ``requeue`` event (why
+    ``resumed``) for every job that was in flight at the checkpoint, which is issued again: the
+    log accounts for every retry, as it does for a lost worker's."""
     if state["spec"]["task"] != spec.task_name:
         raise BadInput(
             f"--resume {rundir.path}: the checkpoint is of task {state['spec']['task']}, "
@@ -146,8 +152,10 @@ def restore_search(spec: RunSpec, state: dict[str, Any], rundir: RunDir) -> tupl
     search: Search = state["search"]
     search.attach(task)
     rundir.truncate_events(state["events_offset"])
-    for job_id in list(search.jobs):  # in flight when the checkpoint was taken: issue again
-        search.requeue(job_id)
+    search.events.append({"type": "resume", "evaluations": search.counters.evaluations, **resume})
+    holders = state.get("holders") or {}  # distributed runs: who held each job then
+    for job_id in list(search.jobs):  # in flight at the checkpoint: issue again
+        search.requeue(job_id, "resumed", holders.get(job_id))
     if not search.done:
         search.stop_reason = ""  # an interrupted run is running again
     return task, search
@@ -161,7 +169,6 @@ def run_serial(
     if resume:
         rundir = RunDir(out, resume=resume)
         task, search = restore_search(spec, read_checkpoint(out), rundir)
-        search.events.append({"type": "resume", "evaluations": search.counters.evaluations})
     else:
         task, search = build(spec)  # bad config fails here, before the run directory exists
         rundir = RunDir(out, resume=resume)

@@ -147,9 +147,29 @@ class Search(ABC):
     def tell(self, result: Result) -> None:
         """Take one result; late, duplicate and stale results are dropped and counted."""
 
+    def requeue(self, job_id: int, why: str, worker: str | None = None) -> bool:
+        """Hand an in-flight job out again (its worker vanished, its lease ran out, it failed,
+        or a resumed master found it in flight) and log a ``requeue`` event saying why: every
+        retry of the run is in its log. False if the job is not out."""
+        job = self.jobs.get(job_id)
+        if job is None:
+            return False
+        attempt = job.attempt  # the lost attempt (a search may renumber the job it requeues)
+        if not self._requeue(job_id):
+            return False
+        self._event(
+            "requeue",
+            job_id=job_id,
+            attempt=attempt,
+            genome_id=job.genome_id,
+            worker=worker,
+            why=why,
+        )
+        return True
+
     @abstractmethod
-    def requeue(self, job_id: int) -> bool:
-        """Hand an in-flight job out again (its worker vanished or its lease ran out)."""
+    def _requeue(self, job_id: int) -> bool:
+        """Put an in-flight job back to be issued again; False if it is not out."""
 
     @abstractmethod
     def best(self) -> list[dict[str, Any]]:

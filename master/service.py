@@ -369,7 +369,7 @@ class MasterService:
         entry = self.in_flight.get(job_id)
         if entry is not None and entry.job.attempt == attempt:
             del self.in_flight[job_id]
-            self.search.requeue(job_id)
+            self.search.requeue(job_id, "failed", worker)
         # a retry is a new job of the same genome: count by genome
         key = job_id if genome_id is None else genome_id
         failures = self.job_failures[key] = self.job_failures.get(key, 0) + 1
@@ -396,27 +396,13 @@ class MasterService:
         if lost:
             self.counters.workers_lost += 1
         for job_id in lost:
-            self._requeue(self.in_flight.pop(job_id), "worker gone")
+            self.search.requeue(job_id, "worker gone", self.in_flight.pop(job_id).worker)
 
     def _expire_leases(self, now: float) -> None:
         expired = [jid for jid, f in self.in_flight.items() if f.deadline < now]
         for job_id in expired:
             self.counters.lease_expired += 1
-            self._requeue(self.in_flight.pop(job_id), "lease expired")
-
-    def _requeue(self, entry: InFlight, why: str) -> None:
-        job = entry.job
-        self.search.requeue(job.job_id)
-        self.search.events.append(
-            {
-                "type": "requeue",
-                "job_id": job.job_id,
-                "attempt": job.attempt,
-                "genome_id": job.genome_id,
-                "worker": entry.worker,
-                "why": why,
-            }
-        )
+            self.search.requeue(job_id, "lease expired", self.in_flight.pop(job_id).worker)
 
     def _dispatch(self, now: float) -> None:
         while self.parked and not self.search.done:
@@ -441,7 +427,7 @@ class MasterService:
             except Exception as err:  # the asker is gone: requeue at once
                 log.warning("%d jobs: reply failed (%s), requeued", len(batch), err)
                 for job in batch:
-                    self.search.requeue(job.job_id)
+                    self.search.requeue(job.job_id, "reply failed", worker)
                 continue
             deadline = now + self.lease_s
             for job in batch:
@@ -526,8 +512,8 @@ class MasterService:
                 "search": self.search,
                 "events_offset": self.rundir.events_size(),
                 "counters": self.counters,
-                # who held which job when the checkpoint was taken: for post-mortems only
-                # (a resumed master issues these jobs again)
+                # who held which job when the checkpoint was taken: a resumed master issues
+                # these jobs again and names their holders in its requeue events
                 "holders": {jid: f.worker for jid, f in self.in_flight.items()},
             }
         )
@@ -539,13 +525,6 @@ class MasterService:
                 f"--resume {self.out}: checkpoint is of run {state['run_id']!r}, "
                 f"not {self.keys.run_id!r}"
             )
-        task, search = restore_search(self.spec, state, self.rundir)
+        task, search = restore_search(self.spec, state, self.rundir, run_id=self.keys.run_id)
         self.counters = state["counters"] or ServiceCounters()
-        search.events.append(
-            {
-                "type": "resume",
-                "evaluations": search.counters.evaluations,
-                "run_id": self.keys.run_id,
-            }
-        )
         return task, search

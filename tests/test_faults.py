@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from cli_runner import command, wait_for
 from evo_iupg.master.embedded import free_loopback_port
+from evo_iupg.master.rundir import read_checkpoint
 
 pytestmark = pytest.mark.slow  # real processes killed and restarted; still in the default suite
 
@@ -120,15 +121,21 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
     first.kill()
     first.wait(timeout=10)
     before = evaluations_logged(c.out)
+    state = read_checkpoint(c.out)  # the one the resumed master starts from
+    out_then = {jid: (job.attempt, job.genome_id) for jid, job in state["search"].jobs.items()}
     c.start_master(resume=True)
     summary = c.finish()
     assert summary["evaluations"] >= 300
-    events = (c.out / "events.jsonl").read_text().splitlines()
-    resumed = [json.loads(e) for e in events if '"type": "resume"' in e]
+    rows = [json.loads(e) for e in (c.out / "events.jsonl").read_text().splitlines()]
+    resumed = [e for e in rows if e["type"] == "resume"]
     assert len(resumed) == 1 and 0 < resumed[0]["evaluations"] <= before
+    # every job out at the checkpoint is issued again, and the log says so, naming its holder
+    again = [e for e in rows if e["type"] == "requeue" and e["why"] == "resumed"]
+    assert out_then and {e["job_id"]: (e["attempt"], e["genome_id"]) for e in again} == out_then
+    assert all(e["worker"] == state["holders"][e["job_id"]] for e in again)
+    assert sum(e["type"] == "requeue" for e in rows) == summary["requeued_jobs"]
     # the log holds each accepted evaluation once: cut back to the checkpoint, then continued
-    accepted = [json.loads(e) for e in events if '"type": "evaluation"' in e]
-    assert len(accepted) == summary["evaluations"]
+    assert sum(e["type"] == "evaluation" for e in rows) == summary["evaluations"]
     # workers reconnected by themselves and were told the run is over
     for w in c.workers:
         w.wait(timeout=30)

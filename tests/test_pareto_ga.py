@@ -98,7 +98,7 @@ def test_duplicates_and_requeues_are_handled_once():
     task, ga = build(s)
     job = ga.ask()
     res = evaluate(task, job, s.seed, s.stopping)
-    assert ga.requeue(job.job_id)
+    assert ga.requeue(job.job_id, "lease expired")
     retry = ga.ask()
     assert retry.genome_id == job.genome_id and retry.attempt == job.attempt + 1
     ga.tell(res)  # the first attempt comes back late: dropped
