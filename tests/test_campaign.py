@@ -10,6 +10,7 @@ import json
 import signal
 import socket
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -387,3 +388,53 @@ def test_local_workers_serve_every_run_of_a_campaign(tmp_path):
         workers = {e["worker"] for e in evaluations(out / run["dir"])}
         assert workers and all(w.startswith(("local0-", "local1-")) for w in workers), workers
         assert run["summary"]["workers_seen"] == 2
+
+
+@pytest.mark.slow
+def test_a_follower_of_the_last_run_leaves_when_the_campaign_master_is_gone(tmp_path):
+    """A worker still busy when the campaign ended never hears "finished": having served the
+    campaign's last run, it leaves after gone_after_last_s of silence instead of waiting on."""
+    from evo_iupg.common.transport.session import CampaignKeys, session_config
+    from evo_iupg.worker.service import CampaignFollower
+
+    plan = write(
+        tmp_path / "plan.toml",
+        'seeds = [1]\npreset = "tiny"\n[[runs]]\ntask = "symreg"\nset = { generations = 100000 }\n',
+    )
+    out = tmp_path / "gone"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    master = subprocess.Popen(
+        [*command("evo"), "campaign", str(plan), "--out", str(out), "--listen", endpoint,
+         "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    result: dict[str, object] = {}
+    try:
+        config = session_config("client", [], [endpoint])
+        with CampaignFollower(
+            CampaignKeys("gone"), config, get_timeout_s=0.5, gone_after_last_s=1.0
+        ) as follower:
+
+            def follow() -> None:
+                result["jobs"] = follower.run()
+
+            thread = threading.Thread(target=follow, daemon=True)
+            thread.start()
+            deadline = time.monotonic() + 60
+            while (
+                time.monotonic() < deadline
+                and follower.stats.jobs + sum(1 for _ in (out / "runs").glob("*/checkpoint.pkl"))
+                < 1
+            ):
+                time.sleep(0.05)
+            time.sleep(1.0)  # well into the run: jobs served
+            master.send_signal(signal.SIGKILL)  # the master dies without a word
+            master.wait(timeout=10)
+            gone_at = time.monotonic()
+            thread.join(timeout=30)
+            assert not thread.is_alive(), "the follower still waits for a master that is gone"
+            assert time.monotonic() - gone_at >= 1.0  # it waited out the silence first
+            assert follower.served == ["gone-1"] and result["jobs"] > 0
+    finally:
+        stop(master)

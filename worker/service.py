@@ -55,6 +55,7 @@ REPLY_KINDS = frozenset({"jobs", "idle", "done"})
 BATCH_S = 0.01
 MAX_BATCH = 16
 WAIT_SAMPLES = 100_000  # per-job waits kept for the percentiles (the first ones)
+GONE_AFTER_LAST_S = 60.0  # a campaign's last run served: leave after this long of silence
 
 
 @dataclass
@@ -416,6 +417,11 @@ class CampaignFollower:
     and the campaign naming the next one costs a poll, not a second pass. A run whose task this
     worker cannot build is reported to that run's master (as a single-run worker does) and
     skipped; the follower goes on with the next run.
+
+    A follower waits for a silent campaign master (it may be restarting), except after the
+    campaign's last run: a worker still busy when the master said "finished" and left would
+    otherwise wait forever, so once it has served the last run it leaves after
+    ``gone_after_last_s`` of silence.
     """
 
     def __init__(
@@ -428,8 +434,12 @@ class CampaignFollower:
         get_timeout_s: float = 10.0,
         poll_s: float = 0.2,
         max_batch: int = MAX_BATCH,
+        gone_after_last_s: float = GONE_AFTER_LAST_S,
     ) -> None:
         self.keys = keys
+        self.gone_after_last_s = gone_after_last_s
+        self._served_last = False  # served the campaign's last run (position == total)
+        self._silent_since: float | None = None  # the campaign master's silence began
         self.worker_id = worker_id or default_worker_id()
         self.max_idle_s = max_idle_s
         self.prefetch = prefetch
@@ -461,11 +471,31 @@ class CampaignFollower:
                 continue
             try:
                 _, body = decode(reply.ok.payload.to_bytes(), self.keys.campaign_id, {"current"})
-                return campaign_state_from_wire(body)
+                state = campaign_state_from_wire(body)
             except WireError as err:
                 self.stats.dropped_messages += 1
                 log.warning("dropped campaign state: %s", err)
+                continue
+            self._silent_since = None
+            return state
+        if self._silent_since is None:
+            self._silent_since = time.perf_counter()
         return None
+
+    def _gone_after_last_run(self) -> bool:
+        """The campaign master has been silent for ``gone_after_last_s`` since this worker
+        served the campaign's last run: it finished (and left) while this worker was busy."""
+        if not self._served_last or self._silent_since is None:
+            return False
+        if time.perf_counter() - self._silent_since < self.gone_after_last_s:
+            return False
+        log.warning(
+            "worker %s: the campaign master is silent %.0f s after the campaign's last run: "
+            "leaving",
+            self.worker_id,
+            self.gone_after_last_s,
+        )
+        return True
 
     def run(self) -> int:
         """Serve runs until the campaign is finished (or ``max_idle_s`` without work); returns
@@ -476,6 +506,8 @@ class CampaignFollower:
         while True:
             state = self.current()
             if state is not None and state.finished:
+                return self.stats.jobs
+            if state is None and self._gone_after_last_run():
                 return self.stats.jobs
             if state is None or state.run_id is None or (state.incarnation, state.run_id) in seen:
                 # no campaign master (yet, or again), or between runs
@@ -498,9 +530,9 @@ class CampaignFollower:
             # the run's master is silent: leave only once the campaign names another run (or
             # is finished); between runs, or with the campaign master away, it may come back
             now = self.current()
-            return now is not None and (
-                now.finished or (now.run_id is not None and now.run_id != run_id)
-            )
+            if now is None:
+                return self._gone_after_last_run()
+            return now.finished or (now.run_id is not None and now.run_id != run_id)
 
         worker = Worker(
             Keys(run_id),
@@ -514,6 +546,7 @@ class CampaignFollower:
         )
         self.stats.runs += 1
         self.served.append(run_id)
+        self._served_last = position >= total
         try:
             worker.run(leave=leave)
             ended = worker.ended
