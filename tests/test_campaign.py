@@ -421,14 +421,15 @@ def test_a_follower_of_the_last_run_leaves_when_the_campaign_master_is_gone(tmp_
 
             thread = threading.Thread(target=follow, daemon=True)
             thread.start()
+
+            def evaluated() -> bool:  # the follower's results are in the run's log
+                logs = (out / "runs").glob("*/events.jsonl") if (out / "runs").exists() else []
+                return any('"type": "evaluation"' in p.read_text() for p in logs)
+
             deadline = time.monotonic() + 60
-            while (
-                time.monotonic() < deadline
-                and follower.stats.jobs + sum(1 for _ in (out / "runs").glob("*/checkpoint.pkl"))
-                < 1
-            ):
+            while time.monotonic() < deadline and not evaluated():
                 time.sleep(0.05)
-            time.sleep(1.0)  # well into the run: jobs served
+            assert evaluated(), "no job was served"
             master.send_signal(signal.SIGKILL)  # the master dies without a word
             master.wait(timeout=10)
             gone_at = time.monotonic()
