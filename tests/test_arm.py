@@ -222,10 +222,10 @@ def arm_run(tmp_path_factory):
     return out
 
 
-# Categorisation alone (A, the coupled objective), seed 3: by the 74th evaluation the front
+# Categorisation alone (A, the coupled objective), seed 5: within 40 evaluations the front
 # stands far enough above a weak child that its bound is dominated before its last environment.
 # On 111 the first dominated point always falls in the last environment (G and L tie near 0).
-BETWEEN = ["--set", "objectives=010", "--set", "budget.evaluations=80", "--seed", "3"]
+BETWEEN = ["--set", "objectives=010", "--set", "budget.evaluations=40", "--seed", "5"]
 
 
 def test_arm_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
