@@ -327,6 +327,3 @@ class DeterministicCrowding(Search):
             }
             for ind in ranked
         ]
-
-    def status(self) -> str:
-        return f"gen {self.generation}/{self.generations}  points {len(self.training_set)}"

@@ -439,6 +439,3 @@ class ParetoShapingGA(Search):
             }
             for m in self.front_members()
         ]
-
-    def status(self) -> str:
-        return f"envs {len(self.training_set)}/{len(self.all_envs)}  front {len(self.front):3d}"

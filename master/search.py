@@ -175,10 +175,6 @@ class Search(ABC):
     def best(self) -> list[dict[str, Any]]:
         """The best genomes for best.json (encoded, with their fitness)."""
 
-    @abstractmethod
-    def status(self) -> str:
-        """Where the search stands, in a few words (progress display)."""
-
     def live_front(self) -> tuple[int, int, int, np.ndarray] | None:
         """(epoch, base, version, F x K matrix) of the bar workers may stop against, if any."""
         return None
