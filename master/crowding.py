@@ -167,15 +167,10 @@ class DeterministicCrowding(Search):
         self._target_of_job[job.job_id] = (role, index)
         return job
 
-    def _requeue(self, job_id: int) -> bool:
-        job = self.jobs.pop(job_id, None)
-        if job is None:
-            return False
-        role, index = self._target_of_job.pop(job_id)
-        self.counters.requeued_jobs += 1
+    def _requeue(self, job: Job) -> None:
+        role, index = self._target_of_job.pop(job.job_id)
         job.attempt += 1
         self._queue.appendleft((role, index, job))
-        return True
 
     # --------------------------------------------------------------------- tell
     def tell(self, result: Result) -> None:

@@ -251,20 +251,14 @@ class ParetoShapingGA(Search):
         del self._slot_of_job[old.job_id]
         return job
 
-    def _requeue(self, job_id: int) -> bool:
-        """Hand an in-flight job out again (its worker vanished or its lease ran out)."""
-        job = self.jobs.pop(job_id, None)
-        if job is None:
-            return False
-        self.counters.requeued_jobs += 1
-        slot = self._slot_of_job[job_id]
+    def _requeue(self, job: Job) -> None:
+        # a job of an earlier epoch is not retried: its slot is evaluated afresh
         if job.epoch != self.epoch:
-            del self._slot_of_job[job_id]
+            slot = self._slot_of_job.pop(job.job_id)
             if self.population[slot].genome_id == job.genome_id:
                 self._make_stale(slot)
-            return True
+            return
         self._retry_queue.append(job)
-        return True
 
     # --------------------------------------------------------------------- tell
     def tell(self, result: Result) -> None:

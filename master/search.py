@@ -151,12 +151,12 @@ class Search(ABC):
         """Hand an in-flight job out again (its worker vanished, its lease ran out, it failed,
         or a resumed master found it in flight) and log a ``requeue`` event saying why: every
         retry of the run is in its log. False if the job is not out."""
-        job = self.jobs.get(job_id)
+        job = self.jobs.pop(job_id, None)
         if job is None:
             return False
         attempt = job.attempt  # the lost attempt (a search may renumber the job it requeues)
-        if not self._requeue(job_id):
-            return False
+        self.counters.requeued_jobs += 1
+        self._requeue(job)
         self._event(
             "requeue",
             job_id=job_id,
@@ -168,8 +168,8 @@ class Search(ABC):
         return True
 
     @abstractmethod
-    def _requeue(self, job_id: int) -> bool:
-        """Put an in-flight job back to be issued again; False if it is not out."""
+    def _requeue(self, job: Job) -> None:
+        """Put a job taken back from ``jobs`` in line to be issued again."""
 
     @abstractmethod
     def best(self) -> list[dict[str, Any]]:
