@@ -18,6 +18,7 @@ from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Stopping
 from evo_iupg.master.analysis.costs import (
     COST_FILE,
+    RUN_TOTAL_KEYS,
     SHAPING_KEYS,
     TABLE_KEYS,
     checked_shaping_table,
@@ -531,6 +532,10 @@ def test_bad_sets_of_cost_tables_are_rejected(tmp_path):
         checked_table({**base[0][1], "stopping": "within"}, "x.json")
     with pytest.raises(BadInput, match="cpu_s is not a list as long"):
         checked_table({**base[0][1], "cpu_s": [1.0]}, "x.json")
+    lin = {v: [1.0, 2.0, 3.0] for v in VARIANTS}
+    shaping = {**shaping_table(1, lin), "steps_by_variant": {"ws0bs0": 1.0}}
+    with pytest.raises(BadInput, match="steps_by_variant is not a number for each of ws0bs0"):
+        checked_shaping_table(shaping, "x.json")
     (tmp_path / "empty").mkdir()
     with pytest.raises(BadInput, match="no cost tables"):
         load_cost_tables([tmp_path / "empty"])
@@ -678,7 +683,8 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
     events = {}
     for key, d in robot_runs.items():
         table, summary = read(d / COST_FILE), read(d / "summary.json")
-        assert sorted(table) == sorted(SHAPING_KEYS)
+        assert sorted(table) == sorted((*SHAPING_KEYS, *RUN_TOTAL_KEYS))
+        assert all(table[k] == summary[k] for k in RUN_TOTAL_KEYS)
         assert table == load_run_costs(d)  # the file is what the events make, exactly
         assert (table["task"], table["seed"], table["stopping"]) == ("quadruped", *key)
         assert table["variant"] == Stopping.parse(key[1]).variant
@@ -814,6 +820,30 @@ def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_rep
         assert (out / f"{stem}.png").read_bytes()[:4] == b"\x89PNG"
         assert (out / f"{stem}.svg").read_text().rstrip().endswith("</svg>")
         assert f"]({stem}.png)" in text
+
+
+def test_the_campaign_report_has_one_row_per_run_with_its_whole_run_savings(campaign_reports):
+    full, *_ = campaign_reports
+    text = (full / "report" / "report.md").read_text(encoding="utf-8")
+    rows = {
+        row.split(" | ")[0][2:]: [c.strip() for c in row.strip("|").split("|")]
+        for row in text.splitlines()
+        if row.startswith("| quadruped-tiny-s")
+    }
+    assert sorted(rows) == sorted(f"quadruped-tiny-s{s}-{m}" for s, m in ROBOT_RUNS)
+    for name, cells in rows.items():
+        s = read(full / "runs" / name / "summary.json")
+        steps, envs = s["steps_by_variant"], s["envs_by_variant"]
+        assert cells[1:4] == [str(s["seed"]), s["stopping"], str(len(s["conquered"]))
+                              + (" (all)" if s["success"] else "")]  # fmt: skip
+        assert cells[4:6] == [str(s["evaluations"]), s["stop_reason"]]
+        saved = [f"{100 * (1 - steps[v] / steps['ws0bs0']):.1f} %" for v in VARIANTS[1:]]
+        assert cells[8:11] == saved  # ws1bs0, ws0bs1, ws1bs1
+        assert cells[11:] == [f"{envs[v] / s['evaluations']:.2f}" for v in ("ws0bs0", "ws1bs1")]
+    # a run with stopping and its seed's run without record the same counterfactuals
+    for seed in ROBOT_SEEDS:
+        a, b = rows[f"quadruped-tiny-s{seed}-none"], rows[f"quadruped-tiny-s{seed}-both"]
+        assert a[8:] == b[8:] and float(a[10].split()[0]) > 0
 
 
 def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tmp_path):

@@ -70,6 +70,9 @@ SHAPING_KEYS = (
     "envs_per_genome",
 )
 ENVS_KEYS = ("training_set_size", "genomes", "envs_started", "envs_by_variant")
+#: the whole run's steps and environments started per variant (tables written before these
+#: keys existed lack them; the report then leaves the run's savings out)
+RUN_TOTAL_KEYS = ("steps_by_variant", "envs_by_variant")
 
 
 def cost_table(run_dir: Path) -> dict[str, Any]:
@@ -263,6 +266,7 @@ def shaping_cost_table(run_dir: Path) -> dict[str, Any]:
         "steps_simulated": _required(s, "steps_simulated", where),
         "cpu_s": round(float(_required(s, "cpu_s", where)), 3),
         "front_history_sha256": s.get("front_history_sha256"),
+        **{key: s.get(key) for key in RUN_TOTAL_KEYS},
         "conquered": {
             "k": [_required(c, "k", where) for c in conquered],
             "evaluations": [_required(c, "evaluations", where) for c in conquered],
@@ -305,6 +309,12 @@ def checked_shaping_table(table: Any, where: str) -> dict[str, Any]:
         raise BadInput(f"{where}: config is not a JSON object")
     if not isinstance(table["front_history_sha256"], str):
         raise BadInput(f"{where}: front_history_sha256 is missing")
+    for key in RUN_TOTAL_KEYS:
+        totals = table.get(key)
+        if totals is not None and not (
+            isinstance(totals, dict) and _numbers([totals.get(v) for v in VARIANTS], 4)
+        ):
+            raise BadInput(f"{where}: {key} is not a number for each of {', '.join(VARIANTS)}")
     conquered = table["conquered"]
     if not isinstance(conquered, dict) or not isinstance(conquered.get("k"), list):
         raise BadInput(f"{where}: conquered is not an object with a k list")

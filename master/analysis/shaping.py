@@ -391,6 +391,47 @@ def _reach_lines(r: TaskResult) -> list[str]:
     return lines
 
 
+def _saved(totals: dict[str, float] | None, v: str) -> str:
+    if not totals or not totals["ws0bs0"]:
+        return "-"
+    return f"{100.0 * (1.0 - totals[v] / totals['ws0bs0']):.1f} %"
+
+
+def _per_genome(run: RunCosts, v: str) -> str:
+    envs = run.table.get("envs_by_variant")
+    return f"{envs[v] / run.table['evaluations']:.2f}" if envs and run.table["evaluations"] else "-"
+
+
+def run_lines(r: TaskResult) -> list[str]:
+    """One row per run: how far it got, what ended it, and over the whole run the steps each
+    variant saves against no stopping and the environments started per evaluation."""
+    lines = [
+        "Per run: steps saved against no stopping (ws0bs0) over the whole run, and "
+        "environments started per evaluation:",
+        "",
+        "| run | seed | stopping | conquered | evaluations | ended by | CPU s | steps simulated "
+        "| saved, ws1bs0 | saved, ws0bs1 | saved, ws1bs1 | envs/eval, ws0bs0 | envs/eval, ws1bs1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for run in sorted(r.runs, key=lambda run: (_seed_key(run.table["seed"]), run.name)):
+        t = run.table
+        totals = t.get("steps_by_variant")
+        cells = [
+            run.name,
+            str(t["seed"]),
+            str(t["stopping"]),
+            str(len(t["conquered"]["k"])) + (" (all)" if t["success"] else ""),
+            str(t["evaluations"]),
+            str(t["stop_reason"]),
+            f"{t['cpu_s']:.0f}",
+            sci(t["steps_simulated"]),
+            *(_saved(totals, v) for v in ("ws1bs0", "ws0bs1", "ws1bs1")),
+            *(_per_genome(run, v) for v in ("ws0bs0", "ws1bs1")),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" + ("" if n == 1 else "s")
 
@@ -404,8 +445,12 @@ def _by_stopping(runs: list[RunCosts]) -> str:
     return ", ".join(f"{s} {a}/{n}" for s, (a, n) in sorted(counts.items()))
 
 
+def _seed_key(seed: Any) -> tuple[str, Any]:
+    return (str(type(seed)), seed)
+
+
 def _seeds_text(r: TaskResult) -> str:
-    seeds = sorted({run.table["seed"] for run in r.runs}, key=lambda s: (str(type(s)), s))
+    seeds = sorted({run.table["seed"] for run in r.runs}, key=_seed_key)
     return " ".join(map(str, seeds))
 
 
@@ -421,7 +466,7 @@ def task_text(r: TaskResult) -> list[str]:
         f"({100.0 * ok / n:.0f} %)",
     ]
     lines += [f"note: {note}" for note in r.notes]
-    lines += ["", *_reach_lines(r)]
+    lines += ["", *run_lines(r), "", *_reach_lines(r)]
     if ("ws0bs0", "steps") not in r.curves:
         return lines
     lines += [
