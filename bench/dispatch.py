@@ -35,10 +35,16 @@ WAIT_LINE = re.compile(r"waited for a job p50 ([\d.]+) ms p99 ([\d.]+) ms")
 
 
 def run(
-    task: str, preset: str, sets: dict[str, str], workers: int, run_id: str, extra: list[str]
+    task: str,
+    preset: str,
+    sets: dict[str, str],
+    workers: int,
+    run_id: str,
+    extra: list[str],
+    stopping: str = "none",
 ) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    spec = resolve_spec(task, preset, "none", None, sets, seed=1)
+    spec = resolve_spec(task, preset, stopping, None, sets, seed=1)
     env = {**os.environ, "PYTHONPATH": str(BENCH)}
     with TemporaryDirectory() as tmp:
         master = MasterService(
@@ -107,7 +113,14 @@ def run(
     }
 
 
-def scale(counts: list[int], extra: list[str], trivial_jobs: int, symreg_generations: int) -> None:
+def scale(
+    counts: list[int],
+    extra: list[str],
+    trivial_jobs: int,
+    symreg_generations: int,
+    stopping: str,
+    kinds: list[str],
+) -> None:
     """Throughput against the number of workers, trivial jobs and symreg ``tiny`` jobs."""
     trivial_sets = {"budget.evaluations": str(trivial_jobs), "steps_per_env": "1"}
     symreg_sets = {"generations": str(symreg_generations)}  # population 40, as the preset
@@ -121,8 +134,10 @@ def scale(counts: list[int], extra: list[str], trivial_jobs: int, symreg_generat
         ("trivial (pop 200)", "trivial:TrivialTask", trivial_sets),
         ("symreg tiny (pop 40)", "symreg", symreg_sets),
     ):
+        if kind.split()[0] not in kinds:
+            continue
         for n in counts:
-            r = run(task, "tiny", sets, n, f"bs{n}", extra)
+            r = run(task, "tiny", sets, n, f"bs{n}", extra, stopping)
             steady = r["steady_jobs_per_s"]
             print(
                 f"| {kind} | {n} | {steady:.0f} | {r['jobs_per_s']:.0f} | "
@@ -146,10 +161,19 @@ def main() -> None:
         "--scale", type=int, nargs="+", metavar="N", help="instead: throughput with N workers"
     )
     ap.add_argument("--symreg-generations", type=int, default=60)
+    ap.add_argument(
+        "--stopping",
+        default="none",
+        help="the runs' stopping (default none: every job also replays every order)",
+    )
+    ap.add_argument(
+        "--kinds", nargs="+", default=["trivial", "symreg"], choices=["trivial", "symreg"],
+        help="with --scale: which jobs",
+    )  # fmt: skip
     a = ap.parse_args()
     extra = [] if a.max_batch is None else ["--max-batch", str(a.max_batch)]
     if a.scale:
-        scale(a.scale, extra, a.trivial_jobs, a.symreg_generations)
+        scale(a.scale, extra, a.trivial_jobs, a.symreg_generations, a.stopping, a.kinds)
         return
     trivial_sets = {
         "budget.evaluations": str(a.trivial_jobs),
@@ -165,10 +189,14 @@ def main() -> None:
     results = {"trivial": {}, "quadruped": {}}
     for n in (1, 2):
         t0 = time.perf_counter()
-        results["trivial"][n] = run("trivial:TrivialTask", "tiny", trivial_sets, n, f"bt{n}", extra)
+        results["trivial"][n] = run(
+            "trivial:TrivialTask", "tiny", trivial_sets, n, f"bt{n}", extra, a.stopping
+        )
         results["trivial"][n]["wall_s"] = time.perf_counter() - t0
     for n in (1, 2):
-        results["quadruped"][n] = run("quadruped", "tiny", quad_sets, n, f"bq{n}", extra)
+        results["quadruped"][n] = run(
+            "quadruped", "tiny", quad_sets, n, f"bq{n}", extra, a.stopping
+        )
     if a.json:
         print(json.dumps(results, indent=2))
         return
