@@ -111,6 +111,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "stopping": spec.stopping.name,
         "success": search.success,
         "stop_reason": search.stop_reason,
+        "objective_names": [o.name for o in search.task.objectives],
         "evaluations": c.evaluations,
         "stopped_evaluations": c.stopped_evaluations,
         "steps_simulated": c.steps_simulated,

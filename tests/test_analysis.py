@@ -18,6 +18,7 @@ from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Stopping
 from evo_iupg.master.analysis.costs import (
     COST_FILE,
+    FRONT_KEYS,
     RUN_TOTAL_KEYS,
     SHAPING_KEYS,
     TABLE_KEYS,
@@ -26,6 +27,7 @@ from evo_iupg.master.analysis.costs import (
     cost_table,
     load_cost_tables,
     load_run_costs,
+    run_cost_table,
     write_cost_table,
 )
 from evo_iupg.master.analysis.formatting import poly_text, sci
@@ -536,6 +538,9 @@ def test_bad_sets_of_cost_tables_are_rejected(tmp_path):
     shaping = {**shaping_table(1, lin), "steps_by_variant": {"ws0bs0": 1.0}}
     with pytest.raises(BadInput, match="steps_by_variant is not a number for each of ws0bs0"):
         checked_shaping_table(shaping, "x.json")
+    shaping = {**shaping_table(1, lin), "front_best": [0.5], "objective_names": ["G", "A"]}
+    with pytest.raises(BadInput, match="objective_names is not one name per objective"):
+        checked_shaping_table(shaping, "x.json")
     (tmp_path / "empty").mkdir()
     with pytest.raises(BadInput, match="no cost tables"):
         load_cost_tables([tmp_path / "empty"])
@@ -683,8 +688,12 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
     events = {}
     for key, d in robot_runs.items():
         table, summary = read(d / COST_FILE), read(d / "summary.json")
-        assert sorted(table) == sorted((*SHAPING_KEYS, *RUN_TOTAL_KEYS))
+        assert sorted(table) == sorted((*SHAPING_KEYS, *RUN_TOTAL_KEYS, *FRONT_KEYS))
         assert all(table[k] == summary[k] for k in RUN_TOTAL_KEYS)
+        front = np.array([m["fitness"] for m in read(d / "best.json")])
+        assert table["front_best"] == front.max(axis=0).tolist()
+        names = ["left_shoulder", "right_shoulder", "midpoint"]
+        assert table["objective_names"] == summary["objective_names"] == names
         assert table == load_run_costs(d)  # the file is what the events make, exactly
         assert (table["task"], table["seed"], table["stopping"]) == ("quadruped", *key)
         assert table["variant"] == Stopping.parse(key[1]).variant
@@ -716,6 +725,17 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
         assert none["envs_by_variant"] == both["envs_by_variant"]
         assert none["envs_by_variant"]["ws1bs1"] == both["envs_started"]
     assert events[(1, "both")]["envs_started"] != events[(1, "none")]["envs_started"]
+
+
+def test_a_summary_without_objective_names_gets_them_from_its_task(robot_runs, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(robot_runs[(6, "both")], old)
+    summary = read(old / "summary.json")
+    del summary["objective_names"]
+    (old / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
+    table = run_cost_table(old)
+    assert table["objective_names"] == ["left_shoulder", "right_shoulder", "midpoint"]
+    assert table["front_best"] == read(robot_runs[(6, "both")] / COST_FILE)["front_best"]
 
 
 def test_a_symreg_runs_cost_file_is_its_fig7_table(tiny_pairs):
@@ -836,14 +856,18 @@ def test_the_campaign_report_has_one_row_per_run_with_its_whole_run_savings(camp
         steps, envs = s["steps_by_variant"], s["envs_by_variant"]
         assert cells[1:4] == [str(s["seed"]), s["stopping"], str(len(s["conquered"]))
                               + (" (all)" if s["success"] else "")]  # fmt: skip
-        assert cells[4:6] == [str(s["evaluations"]), s["stop_reason"]]
+        best = np.array([m["fitness"] for m in read(full / "runs" / name / "best.json")]).max(0)
+        assert cells[4] == ", ".join(
+            f"{n} {b:.3f}" for n, b in zip(s["objective_names"], best, strict=True)
+        )
+        assert cells[5:7] == [str(s["evaluations"]), s["stop_reason"]]
         saved = [f"{100 * (1 - steps[v] / steps['ws0bs0']):.1f} %" for v in VARIANTS[1:]]
-        assert cells[8:11] == saved  # ws1bs0, ws0bs1, ws1bs1
-        assert cells[11:] == [f"{envs[v] / s['evaluations']:.2f}" for v in ("ws0bs0", "ws1bs1")]
+        assert cells[9:12] == saved  # ws1bs0, ws0bs1, ws1bs1
+        assert cells[12:] == [f"{envs[v] / s['evaluations']:.2f}" for v in ("ws0bs0", "ws1bs1")]
     # a run with stopping and its seed's run without record the same counterfactuals
     for seed in ROBOT_SEEDS:
         a, b = rows[f"quadruped-tiny-s{seed}-none"], rows[f"quadruped-tiny-s{seed}-both"]
-        assert a[8:] == b[8:] and float(a[10].split()[0]) > 0
+        assert a[9:] == b[9:] and float(a[11].split()[0]) > 0
 
 
 def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tmp_path):

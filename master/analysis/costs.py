@@ -26,7 +26,8 @@ from typing import Any
 from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.jobs import Stopping
-from evo_iupg.master.rundir import CONFIG, EVENTS, SUMMARY, atomic_write_json, read_json
+from evo_iupg.common.core.task import load_task_class
+from evo_iupg.master.rundir import BEST, CONFIG, EVENTS, SUMMARY, atomic_write_json, read_json
 
 COST_FILE = "cost.json"
 
@@ -70,9 +71,28 @@ SHAPING_KEYS = (
     "envs_per_genome",
 )
 ENVS_KEYS = ("training_set_size", "genomes", "envs_started", "envs_by_variant")
-#: the whole run's steps and environments started per variant (tables written before these
-#: keys existed lack them; the report then leaves the run's savings out)
+#: the whole run's steps and environments started per variant, and the best value of each
+#: objective on its final front (tables written before these keys existed lack them; the
+#: report then leaves those cells empty)
 RUN_TOTAL_KEYS = ("steps_by_variant", "envs_by_variant")
+FRONT_KEYS = ("objective_names", "front_best")
+
+
+def _objective_names(spec: dict[str, Any]) -> list[str] | None:
+    """The task's objective names, for a summary written before it recorded them (None when
+    the task cannot be built here, e.g. a missing extra)."""
+    try:
+        task = load_task_class(str(spec["task"]))(spec["config"])
+        return [o.name for o in task.objectives]
+    except Exception:  # a report must not fail on a label
+        return None
+
+
+def front_best(run_dir: Path) -> list[float] | None:
+    """The best value of each objective over the final front (best.json), or None."""
+    members = read_json(Path(run_dir) / BEST) if (Path(run_dir) / BEST).is_file() else None
+    rows = [m["fitness"] for m in members or [] if isinstance(m, dict) and m.get("fitness")]
+    return [max(col) for col in zip(*rows, strict=True)] if rows else None
 
 
 def cost_table(run_dir: Path) -> dict[str, Any]:
@@ -267,6 +287,8 @@ def shaping_cost_table(run_dir: Path) -> dict[str, Any]:
         "cpu_s": round(float(_required(s, "cpu_s", where)), 3),
         "front_history_sha256": s.get("front_history_sha256"),
         **{key: s.get(key) for key in RUN_TOTAL_KEYS},
+        "objective_names": s.get("objective_names") or _objective_names(run.spec),
+        "front_best": front_best(run.run_dir),
         "conquered": {
             "k": [_required(c, "k", where) for c in conquered],
             "evaluations": [_required(c, "evaluations", where) for c in conquered],
@@ -315,6 +337,15 @@ def checked_shaping_table(table: Any, where: str) -> dict[str, Any]:
             isinstance(totals, dict) and _numbers([totals.get(v) for v in VARIANTS], 4)
         ):
             raise BadInput(f"{where}: {key} is not a number for each of {', '.join(VARIANTS)}")
+    best, names = table.get("front_best"), table.get("objective_names")
+    if best is not None and not _numbers(best, len(best)):
+        raise BadInput(f"{where}: front_best is not a list of numbers")
+    if names is not None and not (
+        isinstance(names, list)
+        and all(isinstance(n, str) for n in names)
+        and (best is None or len(names) == len(best))
+    ):
+        raise BadInput(f"{where}: objective_names is not one name per objective")
     conquered = table["conquered"]
     if not isinstance(conquered, dict) or not isinstance(conquered.get("k"), list):
         raise BadInput(f"{where}: conquered is not an object with a k list")

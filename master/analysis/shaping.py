@@ -402,16 +402,26 @@ def _per_genome(run: RunCosts, v: str) -> str:
     return f"{envs[v] / run.table['evaluations']:.2f}" if envs and run.table["evaluations"] else "-"
 
 
+def _best_text(table: dict[str, Any]) -> str:
+    best = table.get("front_best")
+    if not best:
+        return "-"
+    names = table.get("objective_names") or [""] * len(best)
+    return ", ".join(f"{n} {b:.3f}".strip() for n, b in zip(names, best, strict=True))
+
+
 def run_lines(r: TaskResult) -> list[str]:
-    """One row per run: how far it got, what ended it, and over the whole run the steps each
-    variant saves against no stopping and the environments started per evaluation."""
+    """One row per run: how far it got, its final front's best value of each objective, what
+    ended it, and over the whole run the steps each variant saves against no stopping and the
+    environments started per evaluation."""
     lines = [
-        "Per run: steps saved against no stopping (ws0bs0) over the whole run, and "
-        "environments started per evaluation:",
+        "Per run: the best value of each objective on the final front; steps saved against "
+        "no stopping (ws0bs0) over the whole run; environments started per evaluation:",
         "",
-        "| run | seed | stopping | conquered | evaluations | ended by | CPU s | steps simulated "
-        "| saved, ws1bs0 | saved, ws0bs1 | saved, ws1bs1 | envs/eval, ws0bs0 | envs/eval, ws1bs1 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | seed | stopping | conquered | best on the front | evaluations | ended by "
+        "| CPU s | steps simulated | saved, ws1bs0 | saved, ws0bs1 | saved, ws1bs1 "
+        "| envs/eval, ws0bs0 | envs/eval, ws1bs1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in sorted(r.runs, key=lambda run: (_seed_key(run.table["seed"]), run.name)):
         t = run.table
@@ -421,6 +431,7 @@ def run_lines(r: TaskResult) -> list[str]:
             str(t["seed"]),
             str(t["stopping"]),
             str(len(t["conquered"]["k"])) + (" (all)" if t["success"] else ""),
+            _best_text(t),
             str(t["evaluations"]),
             str(t["stop_reason"]),
             f"{t['cpu_s']:.0f}",
