@@ -244,7 +244,9 @@ def test_every_variant_gets_its_own_call_and_cpu_only_where_it_ran():
         "from 0 for ws0bs1; significantly negative for ws1bs1." in text
     )
     rows = [line for line in text.splitlines() if line.startswith("| ws")]
-    assert len(rows) == 4 + 2  # steps: every variant; CPU: the two that ran
+    fits = [row for row in rows if row.split(" | ")[0].endswith(")")]  # "| ws0bs0 (no ..."
+    assert len(fits) == 4 + 2  # steps: every variant; CPU: the two that ran
+    assert len(rows) == len(fits) + 4  # and Fig. 5's points of the steps
     assert "| k | 1 | 2 | 3 | 4 | 5 | 6 | 7 | 8 | 9 | 10 | 11 | 12 |" in text
     assert (
         "| runs that conquered k | 12 | 12 | 12 | 12 | 12 | 12 | 12 | 12 | 12 | 11 | 10 | 10 |"
@@ -817,7 +819,7 @@ def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_rep
     assert "source: campaign campaign.json (plan_sha256 c0ffeec0ffeec0ff): 5 runs, 4 done" in text
     assert "left out: 1 run not done yet (pending 1)" in text
     assert "| quadruped | 4 | 2 | 50 % | both 1/2, none 1/2 |" in text
-    steps = text[text.index("Table II, cumulative steps") : text.index("Table II, cumulative CPU")]
+    steps = text[text.index("Table II, cumulative steps") : text.index("Mean cumulative steps")]
     cpu = text[text.index("Table II, cumulative CPU") : text.index("![Fig. 5: quadruped]")]
     rows = [line for line in steps.splitlines() if line.startswith("| ws")]
     assert [row.split(" ")[1] for row in rows] == list(VARIANTS)
@@ -831,6 +833,12 @@ def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_rep
     ]  # fmt: skip
     assert "| runs that conquered k | 2 | 2 | 2 | 2 | 1 |" in text
     assert "the curves end at k = 4: fewer than 2 runs conquered more" in text
+    points = text[text.index("Mean cumulative steps") : text.index("Table II, cumulative CPU")]
+    tables = [read(full / "runs" / f"quadruped-tiny-s{s}-both" / COST_FILE) for s in ROBOT_SEEDS]
+    for v in VARIANTS:  # Fig. 5's points: the mean over the runs that conquered k
+        curves = [t["conquered"]["steps"][v] for t in tables]
+        means = [np.mean([c[k] for c in curves if len(c) > k]) for k in range(4)]
+        assert f"| {v} | " + " | ".join(map(sci, means)) + " |" in points
     assert "- quadruped: a2 is " in text
     assert "steps and Fig. 6: one run per seed (2 of 4 runs" in text
     fig6 = text[text.index("## Fig. 6") :]

@@ -369,6 +369,20 @@ def _curve_table(r: TaskResult, metric: str) -> list[str]:
     return lines
 
 
+def _points_table(r: TaskResult, metric: str) -> list[str]:
+    """The points of Fig. 5: each variant's mean cumulative cost at every k."""
+    curves = [(v, r.curves[(v, metric)]) for v in VARIANTS if (v, metric) in r.curves]
+    width = max(len(c.k) for _, c in curves)
+    lines = [
+        "| variant | " + " | ".join(f"k = {k}" for k in range(1, width + 1)) + " |",
+        "|---|" + "---|" * width,
+    ]
+    for v, c in curves:
+        cells = [sci(m) for m in c.mean] + ["-"] * (width - len(c.k))
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def _reach_lines(r: TaskResult) -> list[str]:
     reach = [len(run.table["conquered"]["k"]) for run in r.seed_runs]
     most = max(reach, default=0)
@@ -487,6 +501,10 @@ def task_text(r: TaskResult) -> list[str]:
         "a2 k^2 + a1 k + a0):",
         "",
         *_curve_table(r, "steps"),
+        "",
+        "Mean cumulative steps simulated to conquer k (the points of Fig. 5):",
+        "",
+        *_points_table(r, "steps"),
         "",
         "Table II, cumulative CPU seconds to conquer k (master and workers, this machine; "
         "each variant over the runs that ran it):",
