@@ -42,6 +42,7 @@ from evo_iupg.master.analysis.shaping import (
     shaping_text,
     task_envs,
     task_result,
+    write_shaping_report,
 )
 from evo_iupg.master.analysis.sources import RunCosts, Sources
 from evo_iupg.master.analysis.stats import (
@@ -220,6 +221,23 @@ def test_one_run_and_too_few_environments_are_not_called():
     assert MIN_RUNS_AT_K == 2
     tail = shaping_curve("ws1bs1", "steps", ["a", "b"], [[1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 5.0]])
     assert list(tail.k) == [1.0, 2.0, 3.0] and list(tail.reached) == [2, 2, 2]
+
+
+def test_a_task_that_conquered_nothing_is_said_so_and_gets_no_fig5(tmp_path):
+    walking = synthetic_task({v: "linear" for v in VARIANTS}, n=3)
+    stuck = [
+        RunCosts(f"arm-s{s}", shaping_table(s, {v: [] for v in VARIANTS}, task="arm",
+                                            objectives="100"))
+        for s in (1, 2)
+    ]  # fmt: skip
+    sources = Sources("test", walking + stuck, {}, 5)
+    text, written, _ = write_shaping_report(sources, tmp_path, "evo report x")
+    nothing = "not fitted (nothing conquered)"
+    assert "| arm 100 | 2 (2 seeds) | 0 % | " + " | ".join([nothing] * 4) + " |" in text
+    assert f"- arm 100: a2 is {nothing} for ws0bs0, ws1bs0, ws0bs1, ws1bs1." in text
+    assert "no run conquered an environment" in text
+    names = sorted(p.name for p in written)
+    assert "fig5-quadruped.png" in names and not any("arm" in n for n in names)
 
 
 def test_every_variant_gets_its_own_call_and_cpu_only_where_it_ran():

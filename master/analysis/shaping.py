@@ -64,6 +64,7 @@ SHAPING_METRICS = {"steps": "steps simulated", "cpu_s": "CPU seconds"}
 FIG6_VARIANT = "ws1bs1"  # Fig. 6 counts what within and between stopping evaluates
 #: a curve ends at the last k this many runs conquered (all runs' k when there are fewer)
 MIN_RUNS_AT_K = 2
+NO_CURVE = "not fitted (nothing conquered)"
 
 
 @dataclass(frozen=True)
@@ -528,7 +529,7 @@ def summary_lines(results: list[TaskResult]) -> list[str]:
     ]
     sentences = []
     for r in results:
-        calls = {v: (r.curves[(v, "steps")].call if (v, "steps") in r.curves else "-")
+        calls = {v: (r.curves[(v, "steps")].call if (v, "steps") in r.curves else NO_CURVE)
                  for v in VARIANTS}  # fmt: skip
         lines.append(
             f"| {r.label} | {len(r.runs)} ({_plural(len(r.seed_runs), 'seed')}) "
@@ -747,7 +748,8 @@ def write_shaping_report(
     elif depth is not None:
         raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
     for r in results:
-        written += _save(draw_fig5(r), out_dir, f"fig5-{r.slug}")
+        if r.curves:  # a task whose runs conquered nothing has no Fig. 5
+            written += _save(draw_fig5(r), out_dir, f"fig5-{r.slug}")
     if f6 is not None and f6.sizes.size:
         written += _save(draw_fig6(f6), out_dir, "fig6")
     text = shaping_text(sources, results, f6, command, notes)
