@@ -10,7 +10,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from evo_iupg.common.core.bound import bound, fitness
+from evo_iupg.common.core.bound import bound, fitness, fitness_ceiling
 from evo_iupg.common.core.dominance import PARETO, RULES, STRICT, dominates
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
@@ -85,7 +85,9 @@ def test_the_hot_loop_never_stops_where_the_exact_bound_would_not(rule, data, pi
         return
     position, step = res.first_dominated
     at = position * STEPS + step
-    exact = exact_bound(task, at)
+    # no final fitness exceeds the float ceiling, so the test caps the exact bound there
+    ceiling = [Fraction(c) for c in fitness_ceiling(HMAX, STEPS)]
+    exact = [min(x, c) for x, c in zip(exact_bound(task, at), ceiling, strict=True)]
     if rule == STRICT:
         assert all(Fraction(b) > x for b, x in zip(bar, exact, strict=True))
     else:
@@ -134,3 +136,48 @@ def test_under_pareto_an_exact_tie_counts_as_no_better_but_only_once_the_bound_r
     pareto = evaluate(task, job(task, bar, PARETO), 0, Stopping.parse("both"))
     assert strict.first_dominated is None
     assert pareto.first_dominated == (2, STEPS)
+
+
+def test_under_pareto_a_tie_at_the_maximum_no_longer_blocks_the_stop():
+    # objective 1 earns its maximum at every step (the arm's A on a single environment): the
+    # bar member ties the candidate there, and beats it in objective 0 from the second step
+    data = [[[0.2, 1.0]] * STEPS for _ in range(3)]
+    task = TraceTask(data, [1.0, 1.0])
+    bar = np.array([[0.9, 1.0]])
+    strict = evaluate(task, job(task, bar), 0, Stopping.parse("both"))
+    pareto = evaluate(task, job(task, bar, PARETO), 0, Stopping.parse("both"))
+    assert strict.first_dominated is None  # 1.0 > 1.0 never holds
+    # u_0 = 1 - 0.8 j / 15 falls below 0.9 at the j = 2nd step; the guard would lift u_1 = 1.0
+    # above the bar's 1.0 for ever, the ceiling (1.0) does not
+    assert pareto.first_dominated == (0, 2) and pareto.stopped is not None
+    full = evaluate(task, job(task, np.zeros((0, 2)), PARETO), 0, Stopping.parse("none"))
+    assert dominates(bar[0], fitness([full.values[e] for e in task.environments]), PARETO)
+
+
+saturated = st.lists(
+    st.lists(st.floats(0.0, 1.0).map(lambda x: [1e9 - x * 1e4, HMAX[1]]),
+             min_size=STEPS, max_size=STEPS),
+    min_size=1, max_size=4,
+)  # fmt: skip
+
+
+@given(data=saturated, margin=st.floats(-3.0, 3.0), pick=st.integers(0, 10_000))
+@settings(max_examples=120, deadline=None)
+def test_a_saturated_objective_at_the_ceiling_stops_only_candidates_the_bar_dominates(
+    data, margin, pick
+):
+    """Objective 1 at its maximum every step (its float ceiling is not 1e-3 exactly): a bar at
+    the ceiling there and near the candidate's bound in objective 0 stops it only if it
+    Pareto-dominates the final fitness, and does stop it when it beats it clearly."""
+    task = TraceTask(data, HMAX)
+    ceiling = fitness_ceiling(HMAX, STEPS)
+    f = final_fitness(task)
+    assert f[1] == ceiling[1]  # a saturated objective ends exactly at its ceiling
+    bounds = canonical_bounds(task)
+    b0 = bounds[pick % len(bounds)][0] + margin * 1e-6  # within the guard's reach of u_0
+    bar = np.array([[b0, ceiling[1]]])
+    res = evaluate(task, job(task, bar, PARETO), 0, Stopping.parse("both"))
+    if res.first_dominated is not None:
+        assert dominates(bar[0], f, PARETO)
+    clear = np.array([[f[0] + 1.0, ceiling[1]]])  # 1.0 is far above the guard at 1e9
+    assert evaluate(task, job(task, clear, PARETO), 0, Stopping.parse("none")).first_dominated

@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import lru_cache
 
 import numpy as np
 
@@ -113,6 +114,30 @@ def bound_from_known(
         else:
             rows.append([float(h) for h in hmax])
     return fitness(rows)
+
+
+def fitness_ceiling(hmax: Sequence[float], steps_per_env: int) -> list[float]:
+    """Per objective, the largest final fitness any candidate can have, as the very float the
+    evaluator would compute: every step at ``Hmax_k``, added one at a time as the episode loop
+    adds, divided by ``t``; the exact mean of equal values is that value.
+
+    Float addition, the division by ``t > 0`` and the rounding of the exact mean are monotone
+    in each argument, so a final fitness whose contributions are each ``<= Hmax_k`` is at most
+    this, bit for bit. The stopping test caps the guarded bound here: an objective that bar and
+    candidate both saturate stays a tie instead of being lifted above the bar by the guard.
+    """
+    return list(_ceiling(tuple(float(h) for h in hmax), int(steps_per_env)))
+
+
+@lru_cache(maxsize=64)
+def _ceiling(hmax: tuple[float, ...], steps_per_env: int) -> tuple[float, ...]:
+    out = []
+    for h in hmax:
+        total = 0.0
+        for _ in range(steps_per_env):
+            total += h
+        out.append(env_value(total, steps_per_env))
+    return tuple(out)
 
 
 #: unit roundoff of IEEE binary64 (round to nearest)

@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from evo_iupg.common.core.bound import accumulation_guard
+from evo_iupg.common.core.bound import accumulation_guard, fitness_ceiling
 from evo_iupg.common.core.dominance import STRICT, any_dominates, dominates
 from evo_iupg.common.core.jobs import Job
 from evo_iupg.common.core.task import Task
@@ -95,7 +95,8 @@ def first_dominated_in_orders(
     const_size = np.add.accumulate(np.abs(rows), axis=2)[:, :, -1, :]
     remaining = (t - np.arange(1, t + 1))[None, None, :, None]
     u = (const[:, :, None, :] + (sums + remaining * hmax) / t) / e  # (O, n, t, K)
-    flat = u.reshape(n_orders, n * t, n_obj)
+    ceiling = np.array(fitness_ceiling(hmax, t))  # the tested point is min(u (+ guard), ceiling)
+    flat = np.minimum(u, ceiling).reshape(n_orders, n * t, n_obj)
     # the bar in force at each step overall (1-based global step g = p t + j + 1)
     versions = [(0, np.asarray(job.bar, dtype=np.float64).reshape(-1, n_obj))]
     versions += [(g, np.asarray(r, dtype=np.float64).reshape(-1, n_obj)) for g, r in arrivals]
@@ -124,11 +125,12 @@ def first_dominated_in_orders(
         for index in np.flatnonzero(candidates[o]):
             p, j = divmod(int(index), t)
             size = (const_size[o, p] + (np.abs(sums[o, p, j]) + (t - j - 1) * abs_hmax) / t) / e
-            guarded = np.array(
+            guarded = np.minimum(
                 [
                     float(x) + accumulation_guard(float(m), ops)
                     for x, m in zip(u[o, p, j], size, strict=True)
-                ]
+                ],
+                ceiling,
             )
             if any_dominates(versions[which[index]][1], guarded, job.rule):
                 found = (p, j + 1)

@@ -21,6 +21,7 @@ the bound is dominated no further checks are made.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 
@@ -31,6 +32,7 @@ from evo_iupg.common.core.bound import (
     bound_from_known,
     env_bound,
     env_value,
+    fitness_ceiling,
 )
 from evo_iupg.common.core.counterfactual import (
     FLOOR,
@@ -61,9 +63,11 @@ class BrokenEpisode(RuntimeError):
 
 
 class _Bar:
-    """The bar set with its column maxima for the quick reject."""
+    """The bar set with, per objective, the value from which the quick reject may say no."""
 
-    def __init__(self, rows: np.ndarray, n_objectives: int, rule: str) -> None:
+    def __init__(
+        self, rows: np.ndarray, n_objectives: int, rule: str, ceiling: Sequence[float]
+    ) -> None:
         rows = np.asarray(rows, dtype=np.float64)
         if rows.size == 0:
             rows = np.zeros((0, n_objectives))
@@ -71,18 +75,26 @@ class _Bar:
         self.rule = rule
         self.strict = rule == STRICT
         self.count = rows.shape[0]
-        self.col_max = [float(x) for x in rows.max(axis=0)] if self.count else []
+        col_max = [float(x) for x in rows.max(axis=0)] if self.count else [math.inf] * n_objectives
+        # the tested point is min(u, ceiling): it reaches a column's maximum m only if u does
+        # and the ceiling does too, so a column whose maximum lies above the ceiling never
+        # rejects (that is no extra work per step)
+        self.reject_at = [
+            m if (c >= m if self.strict else c > m) else math.inf
+            for m, c in zip(col_max, ceiling, strict=True)
+        ]
 
     def may_dominate(self, u: list[float]) -> bool:
-        """The quick reject: False proves no row dominates ``u`` plus any guard >= 0."""
+        """The quick reject: False proves no row dominates ``min(u + guard, ceiling)`` for any
+        guard >= 0."""
         if not self.count:
             return False
-        if self.strict:  # a row must exceed u_k + guard_k >= u_k in every k
-            for uk, mk in zip(u, self.col_max, strict=True):
+        if self.strict:  # a row must exceed min(u_k + guard_k, c_k) >= min(u_k, c_k) in every k
+            for uk, mk in zip(u, self.reject_at, strict=True):
                 if uk >= mk:
                     return False
         else:
-            for uk, mk in zip(u, self.col_max, strict=True):
+            for uk, mk in zip(u, self.reject_at, strict=True):
                 if uk > mk:
                     return False
         return True
@@ -113,7 +125,8 @@ def evaluate(
     t = task.steps_per_env
     e = len(job.training_set)
     ops = t + e + 6  # roundings any term of the bound passes through (docs/design.md)
-    bar = _Bar(job.bar if job.stoppable else np.zeros((0, n_obj)), n_obj, job.rule)
+    ceiling = fitness_ceiling(hmax, t)  # no final fitness exceeds it: the guard stops there
+    bar = _Bar(job.bar if job.stoppable else np.zeros((0, n_obj)), n_obj, job.rule, ceiling)
     if not job.stoppable:
         bar_source = None  # re-evaluations of front members must never be cut short
 
@@ -193,7 +206,7 @@ def evaluate(
                     polls += 1
                     fresher = bar_source()
                     if fresher is not None:
-                        bar = _Bar(fresher, n_obj, job.rule)
+                        bar = _Bar(fresher, n_obj, job.rule, ceiling)
                         if record:
                             arrivals.append((polls, bar.rows))
                 if first_dominated is None and (watched or bar.count):
@@ -201,9 +214,9 @@ def evaluate(
                     u = [(const[k] + (sums[k] + remaining * hmax[k]) / t) / e for k in range(n_obj)]
                     # without the guard first: a guarded domination implies an unguarded one,
                     # so the guard is only worked out at the (one) step that may stop
-                    if bar.may_dominate(u) and bar.dominates(np.array(u)):
+                    if bar.may_dominate(u) and bar.dominates(np.minimum(u, ceiling)):
                         # |u_k|'s terms: |C|_k, this environment's |S| and the rest at |Hmax|
-                        guarded = np.array(
+                        guarded = np.minimum(
                             [
                                 uk
                                 + accumulation_guard(
@@ -212,7 +225,8 @@ def evaluate(
                                     ops,
                                 )
                                 for k, uk in enumerate(u)
-                            ]
+                            ],
+                            ceiling,
                         )
                         if bar.dominates(guarded):
                             first_dominated = (position, done)
