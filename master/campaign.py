@@ -46,7 +46,7 @@ import time
 import tomllib
 import traceback
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -380,6 +380,18 @@ class CampaignIndex:
     def count(self, status: str) -> int:
         return sum(1 for r in self.runs if r["status"] == status)
 
+    def rerun_indices(self, names: Sequence[str]) -> list[int]:
+        """The runs named to be run again from scratch (``--rerun``); BadInput for a name that
+        is not a run of this campaign."""
+        where = {r["name"]: i for i, r in enumerate(self.runs)}
+        unknown = [n for n in names if n not in where]
+        if unknown:
+            raise BadInput(
+                f"--rerun {unknown[0]}: not a run of this campaign (its runs: "
+                f"{', '.join(r['name'] for r in self.runs)})"
+            )
+        return sorted({where[n] for n in names})
+
     def set_status(
         self,
         i: int,
@@ -552,11 +564,16 @@ def run_campaign(
     campaign_id: str | None = None,
     serving: Serving | None = None,
     show_progress: bool = True,
+    rerun: Sequence[str] = (),
 ) -> Outcome:
     """Run (or resume) every run of ``plan`` not done yet in the campaign directory ``out``.
     ``serving`` None: serially in this process; else over Zenoh as it says."""
     out = Path(out)
     index = CampaignIndex(out, plan, campaign_id)
+    for i in index.rerun_indices(rerun):  # all named runs checked before any is cleared
+        shutil.rmtree(index.out / index.runs[i]["dir"], ignore_errors=True)
+        index.set_status(i, PENDING)
+        _say(show_progress, f"campaign {index.campaign_id}: {index.runs[i]['name']} runs again")
     cid = index.campaign_id
     total = len(plan.runs)
     todo = [i for i, r in enumerate(index.runs) if r["status"] != DONE]

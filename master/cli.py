@@ -196,6 +196,10 @@ def campaign(
         str | None,
         typer.Option(help="the id workers follow (default: the campaign directory's name)"),
     ] = None,
+    rerun: Annotated[
+        list[str] | None,
+        typer.Option(help="run this run again from scratch, e.g. after a fix (repeatable)"),
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Run every run of a plan into one campaign directory; run it again to resume."""
@@ -217,7 +221,12 @@ def campaign(
             tuple(listen or ()), tuple(connect or ()), zenoh_config, mode, lease_ms, local
         )
     outcome = run_campaign(
-        parsed, out or default_out_dir(plan), campaign_id, serving, show_progress=not quiet
+        parsed,
+        out or default_out_dir(plan),
+        campaign_id,
+        serving,
+        show_progress=not quiet,
+        rerun=tuple(rerun or ()),
     )
     for name, error in outcome.failed:
         print(f"evo: run {name} failed: {error}", file=sys.stderr)

@@ -229,6 +229,28 @@ def test_a_run_directory_without_a_checkpoint_is_started_afresh(tmp_path):
     assert files_state(out / "runs" / "symreg-tiny-s1-both") == first_run
 
 
+def test_rerun_runs_one_finished_run_again_from_scratch_and_leaves_the_others(tmp_path):
+    plan = write(tmp_path / "plan.toml", "seeds = [1, 2]\n" + GOOD_ENTRY)
+    out = tmp_path / "camp"
+    args = ("campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet")
+    assert evo(*args, timeout=TIMEOUT).returncode == 0
+    run_dir = out / "runs" / "symreg-tiny-s2-both"
+    whole = json.loads((run_dir / "summary.json").read_text())
+    (run_dir / "stale-marker").write_text("from the first run")
+    first_run = files_state(out / "runs" / "symreg-tiny-s1-both")
+    bad = evo(*args, "--rerun", "symreg-tiny-s9-both", timeout=TIMEOUT)
+    assert bad.returncode == 2 and "--rerun symreg-tiny-s9-both: not a run" in one_error_line(bad)
+    assert (run_dir / "stale-marker").exists()  # a bad name clears nothing
+    again = evo(*args, "--rerun", "symreg-tiny-s2-both", timeout=TIMEOUT)
+    assert again.returncode == 0, again.stderr
+    assert not (run_dir / "stale-marker").exists()  # the directory was made afresh
+    redone = json.loads((run_dir / "summary.json").read_text())
+    assert redone["front_history_sha256"] == whole["front_history_sha256"]
+    assert len(evaluations(run_dir)) == redone["evaluations"] and resumes(run_dir) == 0
+    assert [r["status"] for r in index(out)["runs"]] == ["done", "done"]
+    assert files_state(out / "runs" / "symreg-tiny-s1-both") == first_run
+
+
 def test_a_failed_run_is_recorded_and_the_campaign_goes_on(tmp_path):
     # an odd population passes the config check but deterministic crowding refuses it at build
     plan = write(
