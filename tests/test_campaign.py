@@ -203,13 +203,18 @@ def test_another_plan_against_the_campaign_directory_is_refused(finished, tmp_pa
     assert files_state(out) == before
 
 
-def test_a_run_directory_without_a_checkpoint_is_started_afresh(tmp_path):
+def two_finished_symreg_runs(tmp_path):
+    """A finished campaign of two symreg runs: its directory, command, second run, summary."""
     plan = write(tmp_path / "plan.toml", "seeds = [1, 2]\n" + GOOD_ENTRY)
     out = tmp_path / "camp"
     args = ("campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet")
     assert evo(*args, timeout=TIMEOUT).returncode == 0
     run_dir = out / "runs" / "symreg-tiny-s2-both"
-    whole = json.loads((run_dir / "summary.json").read_text())
+    return out, args, run_dir, json.loads((run_dir / "summary.json").read_text())
+
+
+def test_a_run_directory_without_a_checkpoint_is_started_afresh(tmp_path):
+    out, args, run_dir, whole = two_finished_symreg_runs(tmp_path)
     # as if killed before its first checkpoint: running, a config and a torn log
     data = index(out)
     data["runs"][1].update(status="running", summary=None)
@@ -230,12 +235,7 @@ def test_a_run_directory_without_a_checkpoint_is_started_afresh(tmp_path):
 
 
 def test_rerun_runs_one_finished_run_again_from_scratch_and_leaves_the_others(tmp_path):
-    plan = write(tmp_path / "plan.toml", "seeds = [1, 2]\n" + GOOD_ENTRY)
-    out = tmp_path / "camp"
-    args = ("campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet")
-    assert evo(*args, timeout=TIMEOUT).returncode == 0
-    run_dir = out / "runs" / "symreg-tiny-s2-both"
-    whole = json.loads((run_dir / "summary.json").read_text())
+    out, args, run_dir, whole = two_finished_symreg_runs(tmp_path)
     (run_dir / "stale-marker").write_text("from the first run")
     first_run = files_state(out / "runs" / "symreg-tiny-s1-both")
     bad = evo(*args, "--rerun", "symreg-tiny-s9-both", timeout=TIMEOUT)
