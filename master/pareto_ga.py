@@ -103,6 +103,24 @@ class ParetoShapingGA(Search):
         self._next_genome_id += 1
         return member
 
+    def _overwritable(self) -> np.ndarray:
+        """Per slot: may a child overwrite it? Dominated ``full``, ``stopped`` and ``stale``
+        members may. Kept current by :meth:`_mark` rather than recomputed per job (O(population)
+        of Python per job is most of the master's work when jobs are cheap)."""
+        mask = self.__dict__.get("_pool_mask")
+        if mask is None:  # a new search, or one checkpointed before the mask was kept
+            mask = self._pool_mask = np.zeros(len(self.population), dtype=bool)
+            self._mark(*range(len(self.population)))
+        return mask
+
+    def _mark(self, *slots: int) -> None:
+        """Bring the overwrite pool up to date for ``slots``: their state or their front
+        membership has just changed."""
+        mask = self._overwritable()
+        for slot in slots:
+            state = self.population[slot].state
+            mask[slot] = state in (STOPPED, STALE) or (state == FULL and slot not in self.front)
+
     def live_front(self) -> tuple[int, int, int, np.ndarray] | None:
         """The bar workers may stop against; none while shaping re-evaluates the front (its
         rows still hold the previous training set's fitness then)."""
@@ -218,15 +236,10 @@ class ParetoShapingGA(Search):
         front = self.front.sorted_keys()
         if not front:
             return None
-        front_set = set(front)
-        pool = [
-            m.slot
-            for m in self.population
-            if m.state in (STOPPED, STALE) or (m.state == FULL and m.slot not in front_set)
-        ]  # the overwritable members, in slot order (inlined: this runs once per job)
+        pool = np.flatnonzero(self._overwritable())  # in slot order
         parent = self.population[front[int(self.rng.integers(len(front)))]]
-        if pool:
-            slot = pool[int(self.rng.integers(len(pool)))]
+        if pool.size:
+            slot = int(pool[int(self.rng.integers(pool.size))])
         else:
             # No dominated slot left: overwrite a non-dominated member other than the parent.
             # That shrinks the dominated region, so stops decided against older fronts are void.
@@ -241,6 +254,7 @@ class ParetoShapingGA(Search):
         child = self._new_member(slot, self.task.mutate(parent.genome, self.rng), parent.genome_id)
         child.parent_values = dict(parent.values)
         self.population[slot] = child
+        self._mark(slot)
         orders = self._orders(child)
         return self._job(child, "child", orders[self.order], True, orders)
 
@@ -303,13 +317,15 @@ class ParetoShapingGA(Search):
             member.values = dict(result.values)
             member.fitness = np.array(result.stopped.bound)
             member.epoch = self.epoch
+            self._mark(slot)
         else:
             member.values = dict(result.values)
             member.extras = dict(result.extras)
             member.fitness = fitness([member.values[env] for env in self.training_set])
             member.state = FULL
             member.epoch = self.epoch
-            joined, _ = self.front.insert(slot, member.fitness)
+            joined, evicted = self.front.insert(slot, member.fitness)
+            self._mark(slot, *evicted)
             if joined:
                 self._record_front()
         self._log_evaluation(job, result, member, joined)
@@ -396,8 +412,8 @@ class ParetoShapingGA(Search):
         self._event("new_environment", epoch=self.epoch, env=new_env, k=len(self.training_set))
 
     def _make_stale(self, slot: int) -> None:
-        member = self.population[slot]
-        member.state = STALE
+        self.population[slot].state = STALE
+        self._mark(slot)
 
     def _finish_shaping(self) -> None:
         members = self.front_members()
@@ -408,6 +424,7 @@ class ParetoShapingGA(Search):
         # no bar of before can be mixed with it
         self.base += 1
         self.front.rebuild((m.slot, m.fitness) for m in members)
+        self._mark(*(m.slot for m in members))  # a member the rebuild drops is dominated
         self._record_front()
         self._event(
             "front_rebuilt",

@@ -82,6 +82,27 @@ def test_incremental_front_equals_brute_force(rule, points):
 
 
 @pytest.mark.parametrize("rule", RULES)
+@given(
+    ops=st.lists(st.tuples(st.integers(0, 12), st.tuples(level, level), st.booleans()), max_size=40)
+)
+@settings(max_examples=200, deadline=None)
+def test_the_matrix_a_join_updates_is_the_matrix_of_the_members_in_key_order(rule, ops):
+    """Joins update the cached keys and matrix in place of a rebuild: after every offer (keys
+    in any order, a member offered again) and removal, they must be the members' in key
+    order."""
+    front = Front(rule)
+    for key, point, remove in ops:
+        if remove:
+            front.remove(key)
+        else:
+            front.insert(key, np.array(point))
+        keys = sorted(front._members)
+        assert front.sorted_keys() == keys
+        expected = [front.fitness_of(k).tolist() for k in keys]
+        assert front.matrix().tolist() == (expected or [])
+
+
+@pytest.mark.parametrize("rule", RULES)
 @given(points=point_lists())
 @settings(max_examples=100, deadline=None)
 def test_rebuild_equals_brute_force(rule, points):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.evaluator import evaluate
@@ -166,3 +167,39 @@ def test_the_cached_population_order_is_the_order_of_the_front_at_every_job():
             assert job.orders["population"] == fresh == job.envs
         ga.tell(evaluate(task, job, s.seed, s.stopping))
     assert asked > 50 and len(ga.training_set) >= 3  # many jobs across several set sizes
+
+
+def test_the_kept_overwrite_pool_is_the_pool_by_definition_at_every_job():
+    """The master keeps the overwritable slots current instead of scanning the population per
+    job. With jobs in flight out of order, stops, requeues, shaping and front shrinks, at every
+    step it must equal the definition: dominated full, stopped and stale members."""
+    from evo_iupg.master.pareto_ga import FULL, STALE, STOPPED
+
+    s = spec("both", threshold=0.6)
+    task, ga = build(s)
+    rng = np.random.default_rng(7)
+    in_flight, kinds = [], []
+    for _ in range(6000):
+        if ga.done:
+            break
+        expected = [
+            m.slot
+            for m in ga.population
+            if m.state in (STOPPED, STALE) or (m.state == FULL and m.slot not in ga.front)
+        ]
+        assert np.flatnonzero(ga._overwritable()).tolist() == expected
+        job = ga.ask() if len(in_flight) < 4 else None
+        if job is not None:
+            in_flight.append(job)
+            continue
+        if not in_flight:
+            break
+        late = in_flight.pop(int(rng.integers(len(in_flight))))
+        if rng.random() < 0.05:
+            ga.requeue(late.job_id, "lease expired")
+        else:
+            ga.tell(evaluate(task, late, s.seed, s.stopping))
+        kinds.extend(e["type"] for e in ga.drain_events())
+    seen = set(kinds)
+    assert {"front_shrink", "requeue", "new_environment", "dropped_result"} <= seen, seen
+    assert ga.counters.stopped_evaluations > 20

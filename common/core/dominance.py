@@ -14,6 +14,7 @@ every row of a matrix (or every row against a point).
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Iterable
 
 import numpy as np
@@ -84,7 +85,8 @@ class Front:
         return key in self._members
 
     def _sorted(self) -> tuple[list[int], np.ndarray]:
-        # the master asks for these once per job; members change far less often
+        # the master asks for these once per job; joins and removals update them, a rebuild
+        # drops them
         if self._cache is None:
             keys = sorted(self._members)
             matrix = np.array([self._members[k] for k in keys]) if keys else np.zeros((0, 0))
@@ -111,22 +113,23 @@ class Front:
         if self.is_dominated(f):
             return False, []
         keys, matrix = self._sorted()
-        evicted = (
-            [k for k, gone in zip(keys, dominates(f, matrix, self.rule), strict=True) if gone]
-            if keys
-            else []
-        )
+        gone = np.flatnonzero(dominates(f, matrix, self.rule)).tolist() if keys else []
+        evicted = [keys[i] for i in gone]
         for k in evicted:
             del self._members[k]
+        if key in self._members:  # a member offered again: its old row goes
+            gone.append(keys.index(key))
         self._members[key] = f
-        self._cache = None
+        self._cache = _with_row(*_without_rows(keys, matrix, gone), key, f)
         self._touched.update(evicted)
         self._touched.add(key)
         return True, evicted
 
     def remove(self, key: int) -> None:
         if self._members.pop(key, None) is not None:
-            self._cache = None
+            if self._cache is not None:
+                keys, matrix = self._cache
+                self._cache = _without_rows(keys, matrix, [bisect.bisect_left(keys, key)])
             self._touched.add(key)
 
     def drain_touched(self) -> set[int]:
@@ -145,3 +148,32 @@ class Front:
             return
         mask = non_dominated_mask(np.vstack([f for _, f in items]), self.rule)
         self._members = {k: f for (k, f), keep in zip(items, mask, strict=True) if keep}
+
+
+def _without_rows(
+    keys: list[int], matrix: np.ndarray, gone: list[int]
+) -> tuple[list[int], np.ndarray]:
+    """The sorted keys and matrix without the rows at the positions ``gone``."""
+    keys = list(keys)
+    if not gone:
+        return keys, matrix
+    keep = np.ones(len(keys), dtype=bool)
+    keep[gone] = False
+    for i in sorted(gone, reverse=True):
+        del keys[i]
+    return keys, matrix[keep]
+
+
+def _with_row(
+    keys: list[int], matrix: np.ndarray, key: int, f: np.ndarray
+) -> tuple[list[int], np.ndarray]:
+    """The sorted keys and matrix with ``f`` in ``key``'s place (``key`` not among them).
+
+    With :func:`_without_rows`, a change to the front costs a copy of its matrix, not a
+    rebuild from every member: the master changes the front about once per job when most of
+    the population is on it."""
+    if not keys:
+        return [key], f[None, :].copy()
+    at = bisect.bisect_left(keys, key)
+    keys.insert(at, key)
+    return keys, np.concatenate((matrix[:at], f[None, :], matrix[at:]))
