@@ -887,13 +887,15 @@ def test_the_campaign_report_has_one_row_per_run_with_its_whole_run_savings(camp
             f"{n} {b:.3f}" for n, b in zip(s["objective_names"], best, strict=True)
         )
         assert cells[5:7] == [str(s["evaluations"]), s["stop_reason"]]
+        cpu = round(s["cpu_s"], 3)  # as cost.json keeps it
+        assert cells[9] == f"{1e6 * cpu / s['steps_simulated']:.0f}"  # CPU us per step
         saved = [f"{100 * (1 - steps[v] / steps['ws0bs0']):.1f} %" for v in VARIANTS[1:]]
-        assert cells[9:12] == saved  # ws1bs0, ws0bs1, ws1bs1
-        assert cells[12:] == [f"{envs[v] / s['evaluations']:.2f}" for v in ("ws0bs0", "ws1bs1")]
+        assert cells[10:13] == saved  # ws1bs0, ws0bs1, ws1bs1
+        assert cells[13:] == [f"{envs[v] / s['evaluations']:.2f}" for v in ("ws0bs0", "ws1bs1")]
     # a run with stopping and its seed's run without record the same counterfactuals
     for seed in ROBOT_SEEDS:
         a, b = rows[f"quadruped-tiny-s{seed}-none"], rows[f"quadruped-tiny-s{seed}-both"]
-        assert a[9:] == b[9:] and float(a[11].split()[0]) > 0
+        assert a[10:] == b[10:] and float(a[12].split()[0]) > 0
 
 
 def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tmp_path):

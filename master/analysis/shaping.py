@@ -427,16 +427,17 @@ def _best_text(table: dict[str, Any]) -> str:
 
 def run_lines(r: TaskResult) -> list[str]:
     """One row per run: how far it got, its final front's best value of each objective, what
-    ended it, and over the whole run the steps each variant saves against no stopping and the
-    environments started per evaluation."""
+    ended it, its CPU per step, and over the whole run the steps each variant saves against no
+    stopping and the environments started per evaluation."""
     lines = [
-        "Per run: the best value of each objective on the final front; steps saved against "
-        "no stopping (ws0bs0) over the whole run; environments started per evaluation:",
+        "Per run: the best value of each objective on the final front; CPU per step simulated "
+        "(under a CPU budget a busier or slower machine simulates fewer steps); steps saved "
+        "against no stopping (ws0bs0) over the whole run; environments started per evaluation:",
         "",
         "| run | seed | stopping | conquered | best on the front | evaluations | ended by "
-        "| CPU s | steps simulated | saved, ws1bs0 | saved, ws0bs1 | saved, ws1bs1 "
-        "| envs/eval, ws0bs0 | envs/eval, ws1bs1 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| CPU s | steps simulated | CPU us/step | saved, ws1bs0 | saved, ws0bs1 "
+        "| saved, ws1bs1 | envs/eval, ws0bs0 | envs/eval, ws1bs1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in sorted(r.runs, key=lambda run: (_seed_key(run.table["seed"]), run.name)):
         t = run.table
@@ -451,6 +452,7 @@ def run_lines(r: TaskResult) -> list[str]:
             str(t["stop_reason"]),
             f"{t['cpu_s']:.0f}",
             sci(t["steps_simulated"]),
+            f"{1e6 * t['cpu_s'] / t['steps_simulated']:.0f}" if t["steps_simulated"] else "-",
             *(_saved(totals, v) for v in ("ws1bs0", "ws0bs1", "ws1bs1")),
             *(_per_genome(run, v) for v in ("ws0bs0", "ws1bs1")),
         ]
