@@ -203,3 +203,7 @@ def test_the_kept_overwrite_pool_is_the_pool_by_definition_at_every_job():
     seen = set(kinds)
     assert {"front_shrink", "requeue", "new_environment", "dropped_result"} <= seen, seen
     assert ga.counters.stopped_evaluations > 20
+    # a search checkpointed before the mask was kept has none: it is built from the state
+    kept = ga._overwritable().copy()
+    del ga.__dict__["_pool_mask"]
+    assert np.array_equal(ga._overwritable(), kept) and kept.any()
