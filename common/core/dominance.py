@@ -118,7 +118,7 @@ class Front:
         for k in evicted:
             del self._members[k]
         if key in self._members:  # a member offered again: its old row goes
-            gone.append(keys.index(key))
+            gone.append(bisect.bisect_left(keys, key))
         self._members[key] = f
         self._cache = _with_row(*_without_rows(keys, matrix, gone), key, f)
         self._touched.update(evicted)
@@ -167,7 +167,8 @@ def _without_rows(
 def _with_row(
     keys: list[int], matrix: np.ndarray, key: int, f: np.ndarray
 ) -> tuple[list[int], np.ndarray]:
-    """The sorted keys and matrix with ``f`` in ``key``'s place (``key`` not among them).
+    """The sorted keys and matrix with ``f`` in ``key``'s place (``key`` not among them;
+    ``keys`` is a fresh list from :func:`_without_rows`, extended in place).
 
     With :func:`_without_rows`, a change to the front costs a copy of its matrix, not a
     rebuild from every member: the master changes the front about once per job when most of
