@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import variant_steps
 from evo_iupg.common.core.bound import bound_from_known, fitness
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
-from evo_iupg.common.core.rng import master_rng
+from evo_iupg.common.core.rng import DeferredGenerator, evaluation_rng, master_rng
 from synthetic import SyntheticTask
 
 SEED = 5
@@ -197,3 +200,49 @@ def test_a_stale_front_of_the_same_epoch_never_stops_what_the_current_would_not(
                 assert current.first_dominated is not None
                 assert current.first_dominated <= live.first_dominated
     assert checked >= 10
+
+
+def test_an_episodes_generator_draws_exactly_the_evaluation_rngs_stream():
+    deferred = DeferredGenerator(SEED, 42, 3)
+    reference = evaluation_rng(SEED, 42, 3)
+    assert deferred._generator is None  # nothing built before the first draw
+    assert deferred.random(5).tolist() == reference.random(5).tolist()
+    assert deferred.normal(0.0, 1.0, 3).tolist() == reference.normal(0.0, 1.0, 3).tolist()
+    assert int(deferred.integers(1000)) == int(reference.integers(1000))
+    assert deferred.generator.bit_generator.state == reference.bit_generator.state
+    assert isinstance(deferred.generator, np.random.Generator)
+
+
+class _Sleeper(SyntheticTask):
+    """Draws nothing, and spends its steps asleep: its own thread uses almost no CPU."""
+
+    def episode(self, genome, env_id, rng):
+        assert isinstance(rng, DeferredGenerator) and rng._generator is None
+        for _ in range(self.steps_per_env):
+            time.sleep(0.02)
+            yield (0.5, 0.5)
+
+
+def test_an_evaluations_cpu_is_its_own_threads_not_the_whole_process():
+    """A worker's transport threads run beside the evaluation; their CPU is not the
+    evaluation's (and reading the process clock costs 50-100 us while they run)."""
+    task = _Sleeper({"threshold": 0.45, "steps_per_env": 8, "mutation_rate": 0.2})
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            sum(range(1000))
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        cpu0 = time.process_time()
+        res = evaluate(
+            task, job_for(np.full(8, 0.5), np.zeros((0, 2)), (0, 1)), SEED, Stopping.parse("none")
+        )
+        process_cpu = time.process_time() - cpu0
+    finally:
+        stop.set()
+        spinner.join(timeout=5.0)
+    assert res.wall_s >= 0.3 and process_cpu >= 0.1  # the spinner did burn CPU meanwhile
+    assert res.cpu_s < 0.05

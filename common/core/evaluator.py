@@ -50,7 +50,7 @@ from evo_iupg.common.core.jobs import (
     StopRecord,
 )
 from evo_iupg.common.core.ordering import ascending_order
-from evo_iupg.common.core.rng import evaluation_rng
+from evo_iupg.common.core.rng import DeferredGenerator
 from evo_iupg.common.core.task import Task
 
 BarSource = Callable[[], np.ndarray | None]
@@ -118,7 +118,9 @@ def evaluate(
     of the job's epoch); it returns ``None`` when nothing changed. ``on_step`` (optional) is
     called after every step whatever happens (the worker's heartbeat, replay's frames).
     """
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    # the evaluating thread's CPU: the process clock sums every thread, the transport's too,
+    # and a read of it costs 50-100 us while they run (twice per job)
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
     hmax = [float(h) for h in task.hmax]
     abs_hmax = [abs(h) for h in hmax]
     n_obj = len(hmax)
@@ -178,7 +180,7 @@ def evaluate(
 
         done_extras = {**job.known_extras, **extras}
         trace = recorded.setdefault(env, []) if record else None
-        rng = evaluation_rng(seed, job.genome_id, env)
+        rng = DeferredGenerator(seed, job.genome_id, env)
         episode = task.episode_in(job.genome, env, rng, job.training_set, done_extras)
         finished = False
         try:
@@ -280,7 +282,7 @@ def evaluate(
         steps_per_env=t,
         extras=extras,
         wall_s=time.perf_counter() - wall0,
-        cpu_s=time.process_time() - cpu0,
+        cpu_s=time.thread_time() - cpu0,
         worker=worker,
         issuer=job.issuer,
         steps_by_order=by_order,

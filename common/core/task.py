@@ -95,7 +95,10 @@ class Task(ABC):
     # --- simulation ------------------------------------------------------------------------
     @abstractmethod
     def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
-        """Simulate ``genome`` in ``env_id`` for ``steps_per_env`` steps, yielding H per step."""
+        """Simulate ``genome`` in ``env_id`` for ``steps_per_env`` steps, yielding H per step.
+
+        ``rng`` is this evaluation's generator for ``env_id`` (a ``DeferredGenerator``: the
+        generator's methods, built on the first draw; ``rng.generator`` is the generator)."""
 
     def episode_in(
         self,
