@@ -365,7 +365,8 @@ def worker(
             f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.3f} s of "
             f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
             f"waited for a job p50 {1e3 * p50:.3f} ms p99 {1e3 * p99:.3f} ms, "
-            f"dropped messages {w.stats.dropped_messages}"
+            f"dropped messages {w.stats.dropped_messages}, "
+            f"result messages {w.stats.result_messages}"
         )
 
 

@@ -31,10 +31,16 @@ from typing import Any
 
 import zenoh
 from evo_iupg.common.core.errors import BadInput, RunFailed
-from evo_iupg.common.core.jobs import Job
+from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.core.task import Task
 from evo_iupg.common.transport.session import Keys, open_session
-from evo_iupg.common.transport.wire import WireError, decode, encode, job_to_wire, result_from_wire
+from evo_iupg.common.transport.wire import (
+    WireError,
+    decode,
+    encode,
+    job_to_wire,
+    results_from_wire,
+)
 from evo_iupg.master.progress import Progress
 from evo_iupg.master.run import RunSpec, build, restore_search, summary
 from evo_iupg.master.rundir import RunDir, read_checkpoint
@@ -271,7 +277,7 @@ class MasterService:
         if kind == "query":
             self._on_job_request(data)
         elif kind == "result":
-            self._on_result(data)
+            self._on_results(data)
         elif kind == "heartbeat":
             self._on_heartbeat(data)
         elif kind == "joined":
@@ -307,13 +313,21 @@ class MasterService:
             return
         self.parked.append((time.perf_counter(), query, worker, want))
 
-    def _on_result(self, data: bytes) -> None:
+    def _on_results(self, data: bytes) -> None:
         try:
-            _, body = decode(data, self.keys.run_id, {"result"})
-            result = result_from_wire(body)
+            _, body = decode(data, self.keys.run_id, {"results"})
         except WireError as err:
             self._drop("result", err)
             return
+        results, errors = results_from_wire(body)
+        for err in errors:
+            self._drop("result", err)
+        for result in results:
+            if self.search.done:
+                break  # as _step leaves the rest of its inbox once the search is done
+            self._on_result(result)
+
+    def _on_result(self, result: Result) -> None:
         if result.issuer != self.issuer:
             # a job of a dead predecessor: its id may now name another job
             self.search.counters.unknown_results += 1

@@ -10,7 +10,7 @@ import zenoh
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.transport.session import Keys, open_session, session_config
-from evo_iupg.common.transport.wire import encode, result_to_wire
+from evo_iupg.common.transport.wire import encode, results_to_wire
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import build, resolve_spec
 from evo_iupg.master.service import InFlight, MasterService
@@ -95,7 +95,7 @@ def make_master(tmp_path, run_id):
 def fake_result(master, job, attempt, issuer):
     res = evaluate(master.task, job, master.spec.seed, Stopping.parse("none"), worker="w")
     res.attempt, res.issuer = attempt, issuer
-    return encode("result", master.keys.run_id, result_to_wire(res))
+    return encode("results", master.keys.run_id, results_to_wire([res]))
 
 
 def test_a_late_earlier_attempt_leaves_the_current_lease_alone(tmp_path):
@@ -105,7 +105,7 @@ def test_a_late_earlier_attempt_leaves_the_current_lease_alone(tmp_path):
         job.issuer = master.issuer
         master.in_flight[job.job_id] = InFlight(job, "B", time.perf_counter() + 5)
         job.attempt = 1  # as if requeued once and now held by worker B
-        master._on_result(fake_result(master, job, 0, master.issuer))  # A's late result
+        master._on_results(fake_result(master, job, 0, master.issuer))  # A's late result
         assert job.job_id in master.in_flight  # B's lease still guards the job
     finally:
         master.close()
@@ -117,9 +117,9 @@ def test_results_of_a_dead_predecessor_are_dropped(tmp_path):
         job = master.search.ask()
         job.issuer = master.issuer
         master.in_flight[job.job_id] = InFlight(job, "B", time.perf_counter() + 5)
-        master._on_result(fake_result(master, job, job.attempt, "someone-else"))
+        master._on_results(fake_result(master, job, job.attempt, "someone-else"))
         assert job.job_id in master.in_flight and master.search.counters.evaluations == 0
-        master._on_result(fake_result(master, job, job.attempt, master.issuer))
+        master._on_results(fake_result(master, job, job.attempt, master.issuer))
         assert job.job_id not in master.in_flight and master.search.counters.evaluations == 1
     finally:
         master.close()

@@ -58,9 +58,9 @@ def test_every_job_is_evaluated_exactly_once(tmp_path):
 def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
     bad = [
         b"\x00garbage",
-        msgpack.packb({"v": SCHEMA_VERSION + 7, "run": "t2", "kind": "result", "body": {}}),
-        encode("result", "someone-else", {"job_id": 1}),
-        encode("result", "t2", {"job_id": "not a result"}),
+        msgpack.packb({"v": SCHEMA_VERSION + 7, "run": "t2", "kind": "results", "body": {}}),
+        encode("results", "someone-else", {"results": [{"job_id": 1}]}),
+        encode("results", "t2", {"results": [{"job_id": "not a result"}]}),
         encode("hello", "t2", {"worker": "rogue", "want": "many"}),
     ]
 
@@ -146,3 +146,18 @@ def test_more_workers_than_the_population_keeps_busy_finish_the_run_and_it_is_sa
     assert summary["peak_jobs_out"] <= 6 < summary["workers_seen"] == 12
     said = [e for e in events if e["type"] == "capacity"]
     assert len(said) == 1 and said[0]["workers"] > said[0]["jobs_out"]
+
+
+def test_cheap_jobs_results_travel_one_message_per_batch(tmp_path):
+    """A worker holding a batch of cheap jobs sends their results together (one put, one
+    decode at the master); with batches of one, every job is its own message."""
+    summary, workers = serve(tmp_path / "a", {"budget.evaluations": "150", "threshold": "0.99"})
+    assert summary["evaluations"] == 150 and summary["dropped_messages"] == 0
+    jobs = sum(w.stats.jobs for w in workers)
+    messages = sum(w.stats.result_messages for w in workers)
+    assert 0 < messages < jobs / 2, (messages, jobs)
+    summary, workers = serve(
+        tmp_path / "b", {"budget.evaluations": "60", "threshold": "0.99"}, max_batch=1
+    )
+    assert summary["evaluations"] == 60
+    assert all(w.stats.result_messages == w.stats.jobs for w in workers)

@@ -14,7 +14,8 @@ from evo_iupg.common.transport.wire import (
     job_from_wire,
     job_to_wire,
     result_from_wire,
-    result_to_wire,
+    results_from_wire,
+    results_to_wire,
 )
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -56,11 +57,27 @@ def test_result_round_trip_keeps_arrays_and_stop_records():
         0.4,
         "w",
     )
-    _, body = decode(encode("result", "r", result_to_wire(res)), "r", {"result"})
-    back = result_from_wire(body)
+    _, body = decode(encode("results", "r", results_to_wire([res])), "r", {"results"})
+    (back,), errors = results_from_wire(body)
+    assert errors == []
     assert back.extras[4].dtype == np.float32 and np.array_equal(back.extras[4], extras[4])
     assert back.stopped == res.stopped and back.first_dominated == (1, 3)
     assert back.values == res.values and back.steps == res.steps
+
+
+def test_a_malformed_result_in_a_batch_costs_only_itself():
+    good = [
+        Result(j, 0, 10 + j, 0, 0, (0,), {0: [0.5]}, {0: 4}, None, None, 4, {}, 0.1, 0.1, "w")
+        for j in (1, 2)
+    ]
+    wire = results_to_wire(good)
+    wire["results"].insert(1, {"job_id": "not a result"})
+    _, body = decode(encode("results", "r", wire), "r", {"results"})
+    back, errors = results_from_wire(body)
+    assert [r.job_id for r in back] == [1, 2] and back == good
+    assert len(errors) == 1 and "malformed result" in str(errors[0])
+    none, errors = results_from_wire({"no": "list"})
+    assert none == [] and len(errors) == 1 and "malformed results" in str(errors[0])
 
 
 @pytest.mark.parametrize(

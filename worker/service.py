@@ -33,7 +33,7 @@ import numpy as np
 import zenoh
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import StepHook, evaluate
-from evo_iupg.common.core.jobs import Job, Stopping
+from evo_iupg.common.core.jobs import Job, Result, Stopping
 from evo_iupg.common.core.task import Task, load_task_class
 from evo_iupg.common.transport.session import CampaignKeys, Keys, open_session
 from evo_iupg.common.transport.wire import (
@@ -43,7 +43,7 @@ from evo_iupg.common.transport.wire import (
     decode,
     encode,
     job_from_wire,
-    result_to_wire,
+    results_to_wire,
 )
 
 log = logging.getLogger("evo.worker")
@@ -65,8 +65,9 @@ class WorkerStats:
     busy_s: float = 0.0
     started: float = 0.0
     failed_jobs: int = 0
+    result_messages: int = 0  # one per batch of cheap jobs, one per job otherwise
     first_job: float = 0.0  # perf_counter when the first job started evaluating
-    last_job: float = 0.0  # ... and when the last one's result was sent
+    last_job: float = 0.0  # ... and when the last one finished
     #: seconds each job was waited for: from being ready for it to holding it (0 for the
     #: later jobs of a batch, and when the prefetched reply was already there)
     waits: list[float] = field(default_factory=list)
@@ -263,10 +264,21 @@ class Worker:
             last = bool(max_jobs) and self.stats.jobs + len(jobs) >= max_jobs
             if self.prefetch and not last:
                 prefetched = self._request(self.keys.next, self._hello(max_jobs, len(jobs)))
+            done: list[Result] = []
+            since = time.perf_counter()
             for i, job in enumerate(jobs):
                 if len(self.stats.waits) < WAIT_SAMPLES:
                     self.stats.waits.append(waited if i == 0 else 0.0)
-                self._evaluate(job)
+                result = self._evaluate(job)
+                if result is not None:
+                    done.append(result)
+                # a batch's results go in one message; one that outlasts a batch's worth of
+                # time does not hold back what is finished
+                if done and time.perf_counter() - since >= BATCH_S:
+                    self._send(done)
+                    done, since = [], time.perf_counter()
+            if done:
+                self._send(done)
             idle_since = time.perf_counter()
             if last:
                 self.ended = "max_jobs"
@@ -315,7 +327,15 @@ class Worker:
         if self._ask(self.keys.failure, frozenset({"ack"}), payload) is None:
             log.warning("the master did not acknowledge the failure report")
 
-    def _evaluate(self, job: Job) -> None:
+    def _send(self, results: list[Result]) -> None:
+        payload = encode("results", self.keys.run_id, results_to_wire(results))
+        self.session.put(
+            self.keys.result, payload, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.stats.result_messages += 1
+
+    def _evaluate(self, job: Job) -> Result | None:
+        """The job's result (not yet sent), or None when the task raised (reported)."""
         assert self._task is not None
         t0 = time.perf_counter()
         try:
@@ -333,11 +353,7 @@ class Worker:
             log.error("job %d (genome %d) failed: %s", job.job_id, job.genome_id, error)
             self.stats.failed_jobs += 1
             self._report_failure(job, error)
-            return
-        payload = encode("result", self.keys.run_id, result_to_wire(result))
-        self.session.put(
-            self.keys.result, payload, congestion_control=zenoh.CongestionControl.BLOCK
-        )
+            return None
         self.stats.jobs += 1
         t1 = time.perf_counter()
         self.stats.busy_s += t1 - t0
@@ -347,6 +363,7 @@ class Worker:
         if self.stats.first_job == 0.0:
             self.stats.first_job = t0
         self.stats.last_job = t1
+        return result
 
     def _heartbeat(self, job: Job) -> StepHook:
         """Called after every step: at most every ``heartbeat_s`` tell the master this worker
@@ -403,6 +420,7 @@ class FollowStats(WorkerStats):
         self.dropped_messages += run.dropped_messages
         self.busy_s += run.busy_s
         self.failed_jobs += run.failed_jobs
+        self.result_messages += run.result_messages
         if run.first_job and (not self.first_job or run.first_job < self.first_job):
             self.first_job = run.first_job
         self.last_job = max(self.last_job, run.last_job)

@@ -5,13 +5,14 @@ Every message is a msgpack map ``{"v": SCHEMA_VERSION, "run": run_id, "kind": ki
 integer map keys are allowed. :func:`decode` checks version, run id and kind and raises
 :class:`WireError` with a one-line reason; receivers log it, count it and carry on.
 
-Kinds: ``hello`` (worker asks for a job), ``job``, ``idle`` (no job yet, ask again), ``done``
-(the run is over), ``result``, ``heartbeat`` (a worker is still on a job), ``front`` (the live
-bar set), ``config`` (the run's resolved config, for workers), ``failure`` (a worker cannot build
-the run's task, or a job raised), ``ack`` (the master has the failure), ``current`` (a
-campaign master's answer to a worker's ``hello`` on the campaign's ``current`` key: the run being
-served, or that the campaign is finished; the envelope's ``run`` is then the campaign id).
-Adding a kind leaves every existing message as it was: the schema version stays.
+Kinds: ``hello`` (worker asks for a job), ``jobs``, ``idle`` (no job yet, ask again), ``done``
+(the run is over), ``results`` (a worker's finished jobs: one message per batch of jobs it held,
+or one per job when jobs take longer than a batch), ``heartbeat`` (a worker is still on a job),
+``front`` (the live bar set), ``config`` (the run's resolved config, for workers), ``failure``
+(a worker cannot build the run's task, or a job raised), ``ack`` (the master has the failure),
+``current`` (a campaign master's answer to a worker's ``hello`` on the campaign's ``current``
+key: the run being served, or that the campaign is finished; the envelope's ``run`` is then the
+campaign id). Adding a kind leaves every existing message as it was: the schema version stays.
 """
 
 from __future__ import annotations
@@ -24,14 +25,15 @@ import numpy as np
 from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
 
-SCHEMA_VERSION = 3  # 3: jobs travel in batches ("jobs", a hello says how many it wants)
+SCHEMA_VERSION = 4  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
+# 4: so do results ("results")
 KINDS = frozenset(
     {
         "hello",
         "jobs",
         "idle",
         "done",
-        "result",
+        "results",
         "heartbeat",
         "front",
         "config",
@@ -198,6 +200,27 @@ def result_from_wire(body: dict[str, Any]) -> Result:
         )
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None
+
+
+def results_to_wire(results: list[Result]) -> dict[str, Any]:
+    return {"results": [result_to_wire(r) for r in results]}
+
+
+def results_from_wire(body: Any) -> tuple[list[Result], list[WireError]]:
+    """The results of a ``results`` message, and what was wrong with each malformed one: a bad
+    entry costs only itself, the others are used."""
+    try:
+        items = list(body["results"])
+    except (KeyError, TypeError) as exc:
+        return [], [WireError(f"malformed results ({type(exc).__name__}: {exc})")]
+    results: list[Result] = []
+    errors: list[WireError] = []
+    for item in items:
+        try:
+            results.append(result_from_wire(item))
+        except WireError as err:
+            errors.append(err)
+    return results, errors
 
 
 @dataclass(frozen=True)
