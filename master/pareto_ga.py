@@ -237,16 +237,17 @@ class ParetoShapingGA(Search):
         if not front:
             return None
         pool = np.flatnonzero(self._overwritable())  # in slot order
-        parent = self.population[front[int(self.rng.integers(len(front)))]]
+        at = int(self.rng.integers(len(front)))
+        parent = self.population[front[at]]
         if pool.size:
             slot = int(pool[int(self.rng.integers(pool.size))])
         else:
             # No dominated slot left: overwrite a non-dominated member other than the parent.
             # That shrinks the dominated region, so stops decided against older fronts are void.
-            others = [s for s in front if s != parent.slot]
-            if not others:
+            if len(front) < 2:
                 return None
-            slot = others[int(self.rng.integers(len(others)))]
+            pick = int(self.rng.integers(len(front) - 1))  # of the front without the parent
+            slot = front[pick + (pick >= at)]
             self.front.remove(slot)
             self.base += 1
             self._record_front()

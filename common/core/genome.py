@@ -25,6 +25,7 @@ class BoxSpace:
     blocks: tuple[GeneBlock, ...]
     lo: np.ndarray = field(init=False, repr=False, compare=False)
     hi: np.ndarray = field(init=False, repr=False, compare=False)
+    sd: np.ndarray = field(init=False, repr=False, compare=False)  # mutation: sqrt(hi - lo)
 
     def __post_init__(self) -> None:
         lo = np.concatenate([np.full(b.size, b.lo, dtype=np.float64) for b in self.blocks])
@@ -33,6 +34,7 @@ class BoxSpace:
             raise ValueError("every gene range needs lo < hi")
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
+        object.__setattr__(self, "sd", np.sqrt(hi - lo))
 
     @classmethod
     def of(cls, blocks: Sequence[GeneBlock]) -> BoxSpace:
@@ -59,9 +61,10 @@ class BoxSpace:
         mean = old value and *variance* = the gene's range (hi - lo), then clipped to range."""
         genome = np.asarray(genome, dtype=np.float64)
         mask = rng.random(genome.size) < rate
-        noise = rng.normal(genome, np.sqrt(self.hi - self.lo))
+        noise = rng.normal(genome, self.sd)
         child = np.where(mask, noise, genome)
-        return np.clip(child, self.lo, self.hi)
+        # clip's values, without its wrapper's cost (a mutation per job, in the master)
+        return np.minimum(np.maximum(child, self.lo), self.hi)
 
     def contains(self, genome: np.ndarray) -> bool:
         genome = np.asarray(genome)
