@@ -67,6 +67,8 @@ class ServiceCounters:
     dropped_messages: int = 0
     drop_reasons: dict[str, int] = field(default_factory=dict)
     lease_expired: int = 0
+    #: jobs requeued because their worker sent the result of a job sent to it after them
+    passed_over: int = 0
     workers_lost: int = 0
     jobs_sent: int = 0
     failures: int = 0  # failure reports: workers that cannot build the task, jobs that raised
@@ -100,6 +102,9 @@ class MasterService:
         self.checkpoint_s = float(spec.config["checkpoint_s"])
         self.counters = ServiceCounters()
         self.in_flight: dict[int, InFlight] = {}
+        #: per worker, the (job id, attempt) it was sent, in the order sent: a worker evaluates
+        #: its jobs in that order, so a result means the jobs sent to it before were lost
+        self.sent_to: dict[str, deque[tuple[int, int]]] = {}
         self.parked: deque[tuple[float, Any, str, int]] = deque()  # (since, query, worker, want)
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.workers_seen: set[str] = set()  # every worker that ever joined, for the summary
@@ -238,6 +243,7 @@ class MasterService:
         result = summary(self.spec, self.search, self.counters.dropped_messages)
         result["drop_reasons"] = dict(self.counters.drop_reasons)
         result["lease_expired"] = self.counters.lease_expired
+        result["passed_over"] = self.counters.passed_over
         result["workers_lost"] = self.counters.workers_lost
         result["workers_seen"] = len(self.workers_seen)
         result["jobs_sent"] = self.counters.jobs_sent
@@ -345,7 +351,26 @@ class MasterService:
         entry = self.in_flight.get(result.job_id)
         if entry is not None and entry.job.attempt == result.attempt:
             del self.in_flight[result.job_id]  # a late earlier attempt leaves the lease alone
+            self._requeue_passed_over(entry.worker, (result.job_id, result.attempt))
         self.search.tell(result)
+
+    def _requeue_passed_over(self, worker: str, key: tuple[int, int]) -> None:
+        """Requeue the jobs sent to ``worker`` before the one whose result arrived and still
+        out with it: their reply never reached it (it came after the worker's wait for it
+        ended), or their result was lost. The worker's heartbeats would otherwise keep their
+        leases alive for as long as it works."""
+        sent = self.sent_to.get(worker)
+        if not sent or key not in sent:
+            return
+        while sent:
+            job_id, attempt = sent.popleft()
+            if (job_id, attempt) == key:
+                return
+            entry = self.in_flight.get(job_id)
+            if entry is not None and entry.worker == worker and entry.job.attempt == attempt:
+                del self.in_flight[job_id]
+                self.counters.passed_over += 1
+                self.search.requeue(job_id, "passed over", worker)
 
     def _on_heartbeat(self, data: bytes) -> None:
         try:
@@ -404,6 +429,7 @@ class MasterService:
 
     def _on_worker_gone(self, worker: str) -> None:
         self.gone.add(worker)
+        self.sent_to.pop(worker, None)
         # its parked requests would hand jobs to nobody
         self.parked = deque(entry for entry in self.parked if entry[2] != worker)
         lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
@@ -444,8 +470,10 @@ class MasterService:
                     self.search.requeue(job.job_id, "reply failed", worker)
                 continue
             deadline = now + self.lease_s
+            sent = self.sent_to.setdefault(worker, deque())
             for job in batch:
                 self.in_flight[job.job_id] = InFlight(job, worker, deadline)
+                sent.append((job.job_id, job.attempt))
             self.counters.jobs_sent += len(batch)
             self.counters.peak_jobs_out = max(self.counters.peak_jobs_out, len(self.in_flight))
         if not self.parked:

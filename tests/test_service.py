@@ -161,3 +161,42 @@ def test_cheap_jobs_results_travel_one_message_per_batch(tmp_path):
     )
     assert summary["evaluations"] == 60
     assert all(w.stats.result_messages == w.stats.jobs for w in workers)
+
+
+class _LosesAReply(Worker):
+    """Drops the jobs of its first batch as if their reply had come after its wait for it
+    ended: it still holds its liveliness token and goes on working."""
+
+    lost: list[int]
+
+    def _jobs_of(self, body):
+        jobs = super()._jobs_of(body)
+        if not hasattr(self, "lost"):
+            self.lost = [job.job_id for job in jobs]
+            return []
+        return jobs
+
+
+def test_jobs_a_worker_passed_over_are_requeued_when_a_later_ones_result_arrives(tmp_path):
+    """The worker's next result shows the jobs sent before it never reached it; they are
+    handed out again at once, not after a lease its heartbeats could keep alive for ever."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    sets = {"budget.evaluations": "80", "threshold": "0.99", "lease_s": "600"}
+    spec = resolve_spec(TASK, "tiny", "both", None, sets, seed=3)
+    keys = Keys("t-lost")
+    master = MasterService(
+        spec, tmp_path / "run", keys, session_config("peer", [endpoint], []), show_progress=False
+    )
+    worker = _LosesAReply(keys, session_config("client", [], [endpoint]), "w0", get_timeout_s=3.0)
+    summary = drive(master, [worker])
+    assert worker.lost, "the first batch held no job"
+    events = read_events(tmp_path / "run")
+    requeues = [e for e in events if e["type"] == "requeue"]
+    assert sorted(e["job_id"] for e in requeues) == sorted(worker.lost)
+    assert {e["why"] for e in requeues} == {"passed over"}
+    assert summary["passed_over"] == len(worker.lost) and summary["lease_expired"] == 0
+    # each lost job's genome was evaluated afterwards, once, in its next attempt
+    evaluated = [e for e in events if e["type"] == "evaluation"]
+    lost_genomes = {e["genome_id"] for e in requeues}
+    assert all(sum(e["genome_id"] == g for e in evaluated) == 1 for g in lost_genomes)
+    assert summary["evaluations"] == 80 and summary["wall_s"] < 60
