@@ -68,6 +68,8 @@ def exact_mean(values: Sequence[float], count: int) -> float:
     Independent of the order of ``values`` and equal to ``v`` when every value is ``v``,
     which ``fsum(values) / count`` (two roundings) is not always.
     """
+    if count == 1 and len(values) == 1:
+        return float(values[0])  # its own mean, exactly (a training set of one: per result)
     return float(sum(map(Fraction, values), Fraction(0)) / count)
 
 
