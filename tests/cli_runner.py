@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 _FALLBACK = {
@@ -33,6 +36,13 @@ def evo(*args: str, cwd: Path | None = None, timeout: float = 300) -> subprocess
         cwd=cwd,
         check=False,
     )
+
+
+def evo_all(*commands: Sequence[str], timeout: float = 300) -> list[subprocess.CompletedProcess]:
+    """Independent ``evo`` commands (a run with and one without stopping, say) run side by side,
+    one per core: each is a serial process, so the pair takes about as long as one."""
+    with ThreadPoolExecutor(max_workers=min(len(commands), os.cpu_count() or 1)) as pool:
+        return list(pool.map(lambda args: evo(*args, timeout=timeout), commands))
 
 
 def wait_for(predicate, timeout: float, what: str) -> None:

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import threading
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 from evo_iupg.master.service import MasterService
 from evo_iupg.worker.service import Worker
@@ -28,3 +32,13 @@ def drive(
             w.close()
     assert not any(t.is_alive() for t in threads), "a worker did not hear 'done'"
     return summary
+
+
+def in_processes(fn: Callable[..., Any], *calls: tuple) -> list[Any]:
+    """``fn(*call)`` for each call, side by side in fresh processes, one per core: serial runs
+    that do not depend on each other (a run with and one without stopping) take about as long
+    as one. Spawned, not forked: a fork would copy this process's transport threads' state."""
+    workers = min(len(calls), os.cpu_count() or 1)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        return [future.result() for future in [pool.submit(fn, *call) for call in calls]]

@@ -11,7 +11,7 @@ import shutil
 
 import numpy as np
 import pytest
-from cli_runner import evo
+from cli_runner import evo, evo_all
 from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
@@ -570,16 +570,18 @@ def test_bad_sets_of_cost_tables_are_rejected(tmp_path):
 def tiny_pairs(tmp_path_factory):
     """Real symreg runs: tiny preset, seeds 1 and 2, without and with stopping."""
     root = tmp_path_factory.mktemp("fig7")
-    dirs = []
-    for seed in (1, 2):
-        for mode in ("none", "both"):
-            out = root / f"s{seed}-{mode}"
-            res = evo(
+    runs = [(seed, mode) for seed in (1, 2) for mode in ("none", "both")]
+    dirs = [root / f"s{seed}-{mode}" for seed, mode in runs]
+    done = evo_all(
+        *(
+            [
                 "run", "symreg", "--preset", "tiny", "--seed", str(seed), "--workers", "0",
                 "--deterministic", "--quiet", "--stopping", mode, "--out", str(out),
-            )  # fmt: skip
-            assert res.returncode == 0, res.stderr
-            dirs.append(out)
+            ]
+            for (seed, mode), out in zip(runs, dirs, strict=True)
+        )
+    )  # fmt: skip
+    assert all(res.returncode == 0 for res in done), [res.stderr for res in done]
     return root, dirs
 
 
@@ -686,17 +688,20 @@ def robot_runs(tmp_path_factory):
     """Real quadruped runs: tiny preset, seeds 1 and 6, without and with stopping; each with
     the cost.json write_cost_table makes."""
     root = tmp_path_factory.mktemp("robots")
-    dirs = {}
-    for seed, mode in ROBOT_RUNS:
-        out = root / f"q-s{seed}-{mode}"
-        res = evo(
-            "run", "quadruped", "--preset", "tiny", "--workers", "0", "--deterministic",
-            "--seed", str(seed), "--stopping", mode, "--quiet", "--out", str(out),
-            "--set", "budget.evaluations=140",
-        )  # fmt: skip
-        assert res.returncode == 0, res.stderr
+    dirs = {(seed, mode): root / f"q-s{seed}-{mode}" for seed, mode in ROBOT_RUNS}
+    done = evo_all(
+        *(
+            [
+                "run", "quadruped", "--preset", "tiny", "--workers", "0", "--deterministic",
+                "--seed", str(seed), "--stopping", mode, "--quiet", "--out", str(out),
+                "--set", "budget.evaluations=140",
+            ]
+            for (seed, mode), out in dirs.items()
+        )
+    )  # fmt: skip
+    assert all(res.returncode == 0 for res in done), [res.stderr for res in done]
+    for out in dirs.values():
         assert write_cost_table(out) == out / COST_FILE
-        dirs[(seed, mode)] = out
     return dirs
 
 

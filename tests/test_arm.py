@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from cli_runner import evo
+from cli_runner import evo, evo_all
 from evo_iupg.common.core.bound import bound
 from evo_iupg.common.core.rng import evaluation_rng
 from evo_iupg.common.tasks.arm import (
@@ -230,12 +230,12 @@ BETWEEN = ["--set", "objectives=010", "--set", "budget.evaluations=40", "--seed"
 
 def test_arm_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
     args = ["run", "arm", "--preset", "tiny", *BETWEEN, "--workers", "0", "--deterministic"]
-    runs = {}
-    for mode in ("none", "both"):
-        res = evo(*args, "--quiet", "--stopping", mode, "--out", str(tmp_path / mode))
-        assert res.returncode == 0, res.stderr
-        runs[mode] = json.loads((tmp_path / mode / "summary.json").read_text())
-    a, b = runs["none"], runs["both"]
+    modes = ("none", "both")
+    done = evo_all(
+        *([*args, "--quiet", "--stopping", m, "--out", str(tmp_path / m)] for m in modes)
+    )
+    assert all(res.returncode == 0 for res in done), [res.stderr for res in done]
+    a, b = (json.loads((tmp_path / m / "summary.json").read_text()) for m in modes)
     assert a["front_history_sha256"] == b["front_history_sha256"]
     assert a["steps_by_variant"]["ws1bs1"] == b["steps_simulated"] < a["steps_simulated"]
     variant = a["steps_by_variant"]

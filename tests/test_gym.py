@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_runner import evo
+from cli_runner import evo, evo_all
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
@@ -60,12 +60,12 @@ def test_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
     # there, and the 12 environments are conquered, so between stopping skips environments
     args = ["run", "gym", "--preset", "small", "--seed", "1", "--workers", "0", "--deterministic"]
     args += ["--quiet", *CARTPOLE, "--set", "steps_per_env=500", "--set", "thresholds=0.99"]
-    runs = {}
-    for mode in ("none", "both"):
-        res = evo(*args, "--stopping", mode, "--out", str(tmp_path / mode), timeout=240)
-        assert res.returncode == 0, res.stderr
-        runs[mode] = json.loads((tmp_path / mode / "summary.json").read_text())
-    full, cut = runs["none"], runs["both"]
+    modes = ("none", "both")
+    done = evo_all(
+        *([*args, "--stopping", m, "--out", str(tmp_path / m)] for m in modes), timeout=240
+    )
+    assert all(res.returncode == 0 for res in done), [res.stderr for res in done]
+    full, cut = (json.loads((tmp_path / m / "summary.json").read_text()) for m in modes)
     assert full["front_history_sha256"] == cut["front_history_sha256"]
     variants = full["steps_by_variant"]
     assert variants["ws0bs1"] < variants["ws0bs0"]  # between stopping cut environments

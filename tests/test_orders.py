@@ -19,6 +19,7 @@ from evo_iupg.common.core.ordering import (
     recency_order,
 )
 from evo_iupg.master.run import resolve_spec, run_serial
+from harness import in_processes
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic import TraceTask
@@ -41,12 +42,16 @@ def run(tmp_path, task, sets, stopping, name, seed=3):
 def test_each_orders_run_with_stopping_costs_what_the_full_run_counted_for_it(tmp_path, task, sets):
     if task == "arm":  # its tiny evaluations are the slowest; 30 already grow 6 environments
         sets = {**sets, "budget.evaluations": 30}
-    full = run(tmp_path, task, sets, "none", "none")
+    orders = ("insertion", "parent", "population")
+    full, *cuts = in_processes(
+        run,
+        (tmp_path, task, sets, "none", "none"),
+        *((tmp_path, task, {**sets, "order": order}, "both", order) for order in orders),
+    )
     by_order = full["steps_by_order"]
     assert set(by_order) == set(ALL)
     assert by_order["recency"] == full["steps_by_variant"]["ws1bs1"]
-    for order in ("insertion", "parent", "population"):
-        cut = run(tmp_path, task, {**sets, "order": order}, "both", order)
+    for order, cut in zip(orders, cuts, strict=True):
         assert cut["front_history_sha256"] == full["front_history_sha256"], order
         assert cut["steps_simulated"] == by_order[order], order
     assert by_order["floor"] <= by_order["hindsight"] <= min(by_order[o] for o in ORDER_NAMES)
@@ -55,8 +60,9 @@ def test_each_orders_run_with_stopping_costs_what_the_full_run_counted_for_it(tm
 @pytest.mark.parametrize(("task", "sets"), TASKS, ids=[t for t, _ in TASKS])
 def test_the_exactness_pair_holds_under_pareto_dominance(tmp_path, task, sets):
     sets = {**sets, "dominance": "pareto"}
-    full = run(tmp_path, task, sets, "none", "none", seed=0)
-    cut = run(tmp_path, task, sets, "both", "both", seed=0)
+    full, cut = in_processes(
+        run, (tmp_path, task, sets, "none", "none", 0), (tmp_path, task, sets, "both", "both", 0)
+    )
     assert cut["front_history_sha256"] == full["front_history_sha256"]
     assert cut["steps_simulated"] == full["steps_by_variant"]["ws1bs1"] < full["steps_simulated"]
 

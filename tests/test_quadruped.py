@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_runner import evo
+from cli_runner import evo, evo_all
 from evo_iupg.common.core.rng import evaluation_rng
 from evo_iupg.common.tasks import quadruped
 from evo_iupg.common.tasks.bullet import p
@@ -123,12 +123,10 @@ def exactness_pair(tmp_path_factory):
     args += ["--deterministic", "--quiet", "--set", "budget.evaluations=100"]
     for item in REACHABLE:
         args += ["--set", item]
-    out = {}
-    for mode in ("none", "both"):
-        res = evo(*args, "--stopping", mode, "--out", str(root / mode))
-        assert res.returncode == 0, res.stderr
-        out[mode] = root / mode
-    return out
+    modes = ("none", "both")
+    done = evo_all(*([*args, "--stopping", m, "--out", str(root / m)] for m in modes))
+    assert all(res.returncode == 0 for res in done), [res.stderr for res in done]
+    return {m: root / m for m in modes}
 
 
 def test_exactness_pair_through_the_cli(exactness_pair):
