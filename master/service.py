@@ -366,11 +366,26 @@ class MasterService:
             job_id, attempt = sent.popleft()
             if (job_id, attempt) == key:
                 return
-            entry = self.in_flight.get(job_id)
-            if entry is not None and entry.worker == worker and entry.job.attempt == attempt:
+            if self._out_with(worker, job_id, attempt):
                 del self.in_flight[job_id]
                 self.counters.passed_over += 1
                 self.search.requeue(job_id, "passed over", worker)
+
+    def _out_with(self, worker: str, job_id: int, attempt: int) -> bool:
+        entry = self.in_flight.get(job_id)
+        return entry is not None and entry.worker == worker and entry.job.attempt == attempt
+
+    def _send_out(self, batch: list[Job], worker: str, deadline: float) -> None:
+        """Hold ``batch`` as out with ``worker`` until ``deadline``. What is remembered of
+        what was sent to it first forgets the jobs no longer out with it (requeued when their
+        lease ran out, failed): a worker whose every lease runs out never sends a result
+        that would, and for days the list would only grow."""
+        sent = self.sent_to.setdefault(worker, deque())
+        while sent and not self._out_with(worker, *sent[0]):
+            sent.popleft()
+        for job in batch:
+            self.in_flight[job.job_id] = InFlight(job, worker, deadline)
+            sent.append((job.job_id, job.attempt))
 
     def _on_heartbeat(self, data: bytes) -> None:
         try:
@@ -469,11 +484,7 @@ class MasterService:
                 for job in batch:
                     self.search.requeue(job.job_id, "reply failed", worker)
                 continue
-            deadline = now + self.lease_s
-            sent = self.sent_to.setdefault(worker, deque())
-            for job in batch:
-                self.in_flight[job.job_id] = InFlight(job, worker, deadline)
-                sent.append((job.job_id, job.attempt))
+            self._send_out(batch, worker, now + self.lease_s)
             self.counters.jobs_sent += len(batch)
             self.counters.peak_jobs_out = max(self.counters.peak_jobs_out, len(self.in_flight))
         if not self.parked:

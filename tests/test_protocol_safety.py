@@ -172,3 +172,19 @@ def test_the_worker_takes_only_newer_fronts_of_its_jobs_epoch_and_base(tmp_path)
     finally:
         worker.close()
         pub_session.close()
+
+
+def test_what_a_master_remembers_sending_a_worker_forgets_jobs_no_longer_out(tmp_path):
+    """A worker whose leases all run out never sends a result that would clear the list of
+    jobs sent to it: the next batch sent clears what is no longer out."""
+    master, _ = make_master(tmp_path, "sent")
+    try:
+        first = [master.search.ask() for _ in range(3)]
+        master._send_out(first, "W", time.perf_counter() - 1.0)  # leases already over
+        master._expire_leases(time.perf_counter())
+        assert not master.in_flight and master.counters.lease_expired == 3
+        again = [master.search.ask() for _ in range(2)]  # the requeued jobs, new attempts
+        master._send_out(again, "W", time.perf_counter() + 60)
+        assert list(master.sent_to["W"]) == [(j.job_id, j.attempt) for j in again]
+    finally:
+        master.close()
