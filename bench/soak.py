@@ -57,9 +57,15 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.master.embedded import free_loopback_port
-from evo_iupg.master.rundir import CHECKPOINT, EVENTS, SUMMARY, read_checkpoint, read_events
+from evo_iupg.master.rundir import (
+    CHECKPOINT,
+    EVALUATION_MARK,
+    EVENTS,
+    SUMMARY,
+    read_checkpoint,
+    read_events,
+)
 
-EVAL_MARK = b'"type": "evaluation"'
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 _FALLBACK = {
     "evo-master": [
@@ -119,7 +125,7 @@ def count_evaluations(path: Path, upto: int | None = None) -> int:
             data = fh.read() if upto is None else fh.read(upto)
     except FileNotFoundError:
         return 0
-    return data[: data.rfind(b"\n") + 1].count(EVAL_MARK)
+    return data[: data.rfind(b"\n") + 1].count(EVALUATION_MARK)
 
 
 def tail_evaluation_wall_s(path: Path, offset: int) -> float:
@@ -129,7 +135,7 @@ def tail_evaluation_wall_s(path: Path, offset: int) -> float:
         data = fh.read()
     total = 0.0
     for line in data.split(b"\n"):
-        if EVAL_MARK in line:
+        if EVALUATION_MARK in line:
             with contextlib.suppress(ValueError, KeyError):
                 total += float(json.loads(line)["wall_s"])
     return total

@@ -140,7 +140,7 @@ class ParetoShapingGA(Search):
             if slot in self.front:
                 fitness = self.front.fitness_of(slot)
                 genome_id = self.population[slot].genome_id
-                text = f"{slot}:{genome_id}:{','.join(float(x).hex() for x in fitness)}"
+                text = f"{slot}:{genome_id}:{','.join(map(float.hex, fitness.tolist()))}"
                 if recorded.get(slot) != text:
                     recorded[slot] = text
                     parts.append("+" + text)
@@ -236,7 +236,7 @@ class ParetoShapingGA(Search):
         front = self.front.sorted_keys()
         if not front:
             return None
-        pool = np.flatnonzero(self._overwritable())  # in slot order
+        pool = self._overwritable().nonzero()[0]  # in slot order
         at = int(self.rng.integers(len(front)))
         parent = self.population[front[at]]
         if pool.size:
@@ -355,7 +355,7 @@ class ParetoShapingGA(Search):
             stopped_env=stop.env if stop else None,
             stopped_step=stop.step if stop else None,
             stopped_reason=stop.reason if stop else None,
-            fitness=None if member.fitness is None else [float(x) for x in member.fitness],
+            fitness=None if member.fitness is None else member.fitness.tolist(),
             first_dominated=list(result.first_dominated) if result.first_dominated else None,
             joined_front=joined,
             front_size=len(self.front),
@@ -371,8 +371,9 @@ class ParetoShapingGA(Search):
     # ------------------------------------------------------------------ shaping
     def _succeeds(self, member: Member) -> bool:
         """Every training environment meets every objective's threshold (per environment)."""
+        thresholds = self.thresholds.tolist()  # a few floats: Python compares them faster
         for env in self.training_set:
-            if np.any(np.asarray(member.values[env]) < self.thresholds):
+            if any(v < th for v, th in zip(member.values[env], thresholds, strict=True)):
                 return False
         return True
 

@@ -5,6 +5,11 @@ already holds something, and only a resume may continue one.
 Checkpoints are written atomically (temporary file, fsync, rename) with a SHA-256 of their
 content; the previous one is kept, so a torn or corrupted newest checkpoint falls back to the
 one before it (its event-log offset comes with it).
+
+The event log is JSON Lines with sorted keys, written by orjson: a cheap job's master work
+is a few hundred microseconds, and the standard encoder took 36 us of it per event. JSON
+has no NaN or infinity; the log holds none (a task's steps are finite by its contract,
+``evo check``), and orjson would write one as null.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import orjson
 from evo_iupg.common.core.errors import BadInput, RunFailed
 
 SUMMARY = "summary.json"
@@ -44,6 +50,11 @@ def atomic_write_json(path: Path, data: Any) -> None:
         tmp.unlink(missing_ok=True)
         raise
     os.replace(tmp, path)
+
+
+#: how an evaluation event's line reads in the log, for counting them while a run goes on
+EVALUATION_MARK = b'"type":"evaluation"'
+_EVENT_LINE = orjson.OPT_SORT_KEYS | orjson.OPT_NON_STR_KEYS | orjson.OPT_APPEND_NEWLINE
 
 
 def _jsonable(value: Any) -> Any:
@@ -83,7 +94,7 @@ class RunDir:
         self.path = _usable_directory(Path(path), resume)
         self.failed: str | None = None
         try:
-            self._events = open(self.path / EVENTS, "a", encoding="utf-8")  # noqa: SIM115
+            self._events = open(self.path / EVENTS, "ab")  # noqa: SIM115
         except OSError as exc:
             raise BadInput(f"{self.path / EVENTS}: cannot write ({exc.strerror or exc})") from None
 
@@ -116,7 +127,7 @@ class RunDir:
         with self._writing(EVENTS) as ok:
             if ok:
                 for event in events:
-                    self._events.write(json.dumps(event, default=_jsonable, sort_keys=True) + "\n")
+                    self._events.write(orjson.dumps(event, default=_jsonable, option=_EVENT_LINE))
 
     def flush(self) -> None:
         with self._writing(EVENTS) as ok:

@@ -50,13 +50,14 @@ class Counters:
         if result.worker != "local":
             self.remote_cpu_s += result.cpu_s
         fd = result.first_dominated
-        for name, steps in variant_steps(n_envs, result.steps_per_env, fd).items():
+        by_variant = variant_steps(n_envs, result.steps_per_env, fd)
+        for name, steps in by_variant.items():
             self.steps_by_variant[name] += steps
         for name, n in envs_by_variant(n_envs, fd).items():
             self.envs_by_variant[name] += n
         # a job not accounted per order (a re-evaluation: never stoppable) costs every order
         # what it costs ws1bs1
-        ws1bs1 = variant_steps(n_envs, result.steps_per_env, fd)["ws1bs1"]
+        ws1bs1 = by_variant["ws1bs1"]
         for name in self.steps_by_order:
             self.steps_by_order[name] += result.steps_by_order.get(name, ws1bs1)
 

@@ -264,6 +264,10 @@ class MasterService:
             self._handle(*item)
             if self.search.done:
                 break
+            if self.parked:
+                # a worker waits: answer it before the next results are told, or a steady
+                # stream of results would keep it waiting while its core sits idle
+                self._dispatch(time.perf_counter())
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import itertools
+from fractions import Fraction
 
 import numpy as np
-from evo_iupg.common.core.bound import bound, bound_from_known, env_value, fitness
+import pytest
+from evo_iupg.common.core.bound import bound, bound_from_known, env_value, exact_mean, fitness
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -76,3 +78,19 @@ def test_bound_from_known_matches_bound(ev):
     # an environment not yet started counts at hmax
     untouched = bound_from_known({}, {}, list(range(e)), t, hmax)
     assert np.array_equal(untouched, np.array(hmax, dtype=float))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=1, max_size=40),
+    st.integers(min_value=1, max_value=60),
+)
+def test_exact_mean_is_the_correctly_rounded_mean(values, count):
+    # the reference: the exact rational sum, divided, rounded once (or too large for a float)
+    try:
+        expected = float(sum(map(Fraction, values), Fraction(0)) / count)
+    except OverflowError:
+        with pytest.raises(OverflowError):
+            exact_mean(values, count)
+        return
+    assert exact_mean(values, count) == expected

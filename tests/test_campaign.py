@@ -25,6 +25,7 @@ from evo_iupg.common.transport.wire import (
     encode,
 )
 from evo_iupg.master.embedded import free_loopback_port
+from evo_iupg.master.rundir import EVALUATION_MARK
 
 TIMEOUT = 180  # seconds for any one command of these tests
 
@@ -446,7 +447,7 @@ def test_a_follower_of_the_last_run_leaves_when_the_campaign_master_is_gone(tmp_
 
             def evaluated() -> bool:  # the follower's results are in the run's log
                 logs = (out / "runs").glob("*/events.jsonl") if (out / "runs").exists() else []
-                return any('"type": "evaluation"' in p.read_text() for p in logs)
+                return any(EVALUATION_MARK in p.read_bytes() for p in logs)
 
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and not evaluated():

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from cli_runner import command, wait_for
 from evo_iupg.master.embedded import free_loopback_port
-from evo_iupg.master.rundir import read_checkpoint
+from evo_iupg.master.rundir import EVALUATION_MARK, read_checkpoint
 
 pytestmark = pytest.mark.slow  # real processes killed and restarted; still in the default suite
 
@@ -21,7 +21,7 @@ def evaluations_logged(run_dir: Path) -> int:
     path = run_dir / "events.jsonl"
     if not path.exists():
         return 0
-    return path.read_text().count('"type": "evaluation"')
+    return path.read_bytes().count(EVALUATION_MARK)
 
 
 class Cluster:

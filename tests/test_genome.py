@@ -42,3 +42,17 @@ def test_same_seed_same_mutations():
     a = SPACE.mutate(g, np.random.default_rng(5), 0.05)
     b = SPACE.mutate(g, np.random.default_rng(5), 0.05)
     assert np.array_equal(a, b)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
+@settings(max_examples=100, deadline=None)
+def test_mutation_is_the_papers_gaussian_draw_for_draw(seed, rate):
+    # the definition, written with the distribution's own parameters: the same stream of
+    # draws and the same child bit for bit (runs of before stay reproducible)
+    genome = SPACE.sample(np.random.default_rng(seed))
+    reference_rng, rng = np.random.default_rng(seed + 1), np.random.default_rng(seed + 1)
+    mask = reference_rng.random(SPACE.size) < rate
+    drawn = reference_rng.normal(genome, np.sqrt(SPACE.hi - SPACE.lo))
+    expected = np.clip(np.where(mask, drawn, genome), SPACE.lo, SPACE.hi)
+    assert np.array_equal(SPACE.mutate(genome, rng, rate), expected)
+    assert reference_rng.random() == rng.random()  # both generators drew as much

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 from cli_runner import command
+from evo_iupg.master.rundir import EVALUATION_MARK
 
 pytestmark = pytest.mark.slow  # real processes killed and restarted; still in the default suite
 
@@ -93,7 +94,7 @@ def test_local_workers_do_not_outlive_a_sigkilled_master(tmp_path):
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             events = out / "events.jsonl"
-            if events.exists() and events.read_text().count('"type": "evaluation"') >= 10:
+            if events.exists() and events.read_bytes().count(EVALUATION_MARK) >= 10:
                 break
             time.sleep(0.2)
         workers = children_of(master.pid)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from functools import lru_cache
 
 import numpy as np
@@ -70,7 +69,13 @@ def exact_mean(values: Sequence[float], count: int) -> float:
     """
     if count == 1 and len(values) == 1:
         return float(values[0])  # its own mean, exactly (a training set of one: per result)
-    return float(sum(map(Fraction, values), Fraction(0)) / count)
+    # Every finite float is n / 2**k: over the largest such denominator the sum is one exact
+    # integer, and int / int is correctly rounded. Fraction gives the same value 10 times
+    # slower (a gcd per addition), and the master takes a mean per objective per result.
+    ratios = [float(v).as_integer_ratio() for v in values]
+    denominator = max((d for _, d in ratios), default=1)
+    numerator = sum(n * (denominator // d) for n, d in ratios)
+    return numerator / (denominator * count)
 
 
 def bound(

@@ -38,8 +38,23 @@ def dominates(b: np.ndarray, a: np.ndarray, rule: str = STRICT) -> np.ndarray:
     """
     # ufuncs rather than operators: they accept lists as well as arrays, without copies
     if rule == STRICT:
-        return np.greater(b, a).all(axis=-1)
-    return np.greater_equal(b, a).all(axis=-1) & np.greater(b, a).any(axis=-1)
+        return _over_objectives(np.greater(b, a), np.logical_and)
+    return _over_objectives(np.greater_equal(b, a), np.logical_and) & _over_objectives(
+        np.greater(b, a), np.logical_or
+    )
+
+
+def _over_objectives(mask: np.ndarray, op: np.ufunc) -> np.ndarray:
+    """``op.reduce(mask, axis=-1)``: ``all`` or ``any`` over the objectives. Over a last axis
+    of a few objectives numpy's reduction costs about 0.05 us per row; ``op`` over the
+    columns costs one ufunc call per objective, a third of that for a front of 190 rows and 2
+    objectives."""
+    if mask.ndim == 0 or mask.shape[-1] == 0:
+        return op.reduce(mask, axis=-1)
+    out = mask[..., 0]
+    for k in range(1, mask.shape[-1]):
+        out = op(out, mask[..., k])
+    return out
 
 
 def any_dominates(rows: np.ndarray, point: np.ndarray, rule: str = STRICT) -> bool:
@@ -90,7 +105,7 @@ class Front:
         if self._cache is None:
             keys = sorted(self._members)
             matrix = np.array([self._members[k] for k in keys]) if keys else np.zeros((0, 0))
-            self._cache = (keys, matrix)
+            self._cache = (keys, _frozen(matrix))
         return self._cache
 
     def sorted_keys(self) -> list[int]:
@@ -101,8 +116,9 @@ class Front:
         return self._members[key]
 
     def matrix(self) -> np.ndarray:
-        """Members' fitness as an F x K array in key order (empty 0 x 0 when empty)."""
-        return self._sorted()[1].copy()
+        """Members' fitness as an F x K array in key order (empty 0 x 0 when empty). Read-only:
+        the front shares it (a job's bar, the published front) until it next changes."""
+        return self._sorted()[1]
 
     def is_dominated(self, f: np.ndarray) -> bool:
         return any_dominates(self._sorted()[1], f, self.rule)
@@ -157,11 +173,15 @@ def _without_rows(
     keys = list(keys)
     if not gone:
         return keys, matrix
+    if len(gone) == 1:  # the usual change: two slices cost a fifth of a boolean index
+        at = gone[0]
+        del keys[at]
+        return keys, _frozen(np.concatenate((matrix[:at], matrix[at + 1 :])))
     keep = np.ones(len(keys), dtype=bool)
     keep[gone] = False
     for i in sorted(gone, reverse=True):
         del keys[i]
-    return keys, matrix[keep]
+    return keys, _frozen(matrix[keep])
 
 
 def _with_row(
@@ -174,7 +194,13 @@ def _with_row(
     rebuild from every member: the master changes the front about once per job when most of
     the population is on it."""
     if not keys:
-        return [key], f[None, :].copy()
+        return [key], _frozen(f[None, :].copy())
     at = bisect.bisect_left(keys, key)
     keys.insert(at, key)
-    return keys, np.concatenate((matrix[:at], f[None, :], matrix[at:]))
+    return keys, _frozen(np.concatenate((matrix[:at], f[None, :], matrix[at:])))
+
+
+def _frozen(matrix: np.ndarray) -> np.ndarray:
+    """``matrix``, read-only: the front hands it out without a copy."""
+    matrix.flags.writeable = False
+    return matrix

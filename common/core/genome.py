@@ -61,7 +61,9 @@ class BoxSpace:
         mean = old value and *variance* = the gene's range (hi - lo), then clipped to range."""
         genome = np.asarray(genome, dtype=np.float64)
         mask = rng.random(genome.size) < rate
-        noise = rng.normal(genome, self.sd)
+        # normal(genome, sd) draws the same standard normals and forms genome + sd * z with
+        # the same two roundings, but its broadcasting of array parameters costs 4x as much
+        noise = genome + self.sd * rng.standard_normal(genome.size)
         child = np.where(mask, noise, genome)
         # clip's values, without its wrapper's cost (a mutation per job, in the master)
         return np.minimum(np.maximum(child, self.lo), self.hi)
