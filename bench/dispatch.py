@@ -7,11 +7,14 @@
 
     python bench/dispatch.py        # prints the table of docs/performance.md
     python bench/dispatch.py --scale 2 8 16 32 64    # throughput against the number of workers
+    python bench/dispatch.py --scale 2 --kinds trivial --stopping both --split
+        # ... and where the master's main thread spends its CPU per job
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -19,8 +22,10 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from tempfile import TemporaryDirectory
+from typing import Any
 
 from evo_iupg.common.transport.session import Keys, session_config
 from evo_iupg.master.embedded import free_loopback_port, worker_command
@@ -34,6 +39,32 @@ WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
 WAIT_LINE = re.compile(r"waited for a job p50 ([\d.]+) ms p99 ([\d.]+) ms")
 
 
+@contextlib.contextmanager
+def cpu_of(cls: type, names: tuple[str, ...]) -> Iterator[dict[str, float]]:
+    """Sum the calling thread's CPU seconds inside each of ``cls``'s methods ``names`` while
+    the block runs (the methods are restored after it)."""
+    spent = dict.fromkeys(names, 0.0)
+    originals = {name: getattr(cls, name) for name in names}
+
+    def timed(name: str, method: Any) -> Any:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.thread_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[name] += time.thread_time() - t0
+
+        return wrapper
+
+    for name, method in originals.items():
+        setattr(cls, name, timed(name, method))
+    try:
+        yield spent
+    finally:
+        for name, method in originals.items():
+            setattr(cls, name, method)
+
+
 def run(
     task: str,
     preset: str,
@@ -42,6 +73,7 @@ def run(
     run_id: str,
     extra: list[str],
     stopping: str = "none",
+    split: bool = False,
 ) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     spec = resolve_spec(task, preset, stopping, None, sets, seed=1)
@@ -67,10 +99,14 @@ def run(
         cpu0, wall0 = time.process_time(), time.perf_counter()
         before = resource.getrusage(resource.RUSAGE_CHILDREN)  # workers of earlier rows
         children_cpu0 = before.ru_utime + before.ru_stime
+        search_cls = type(master.search)
+        main0 = time.thread_time()  # the master's loop runs in this thread
         try:
-            summary = master.run()
+            with cpu_of(search_cls, ("ask", "tell") if split else ()) as spent:
+                summary = master.run()
         finally:
             master.close()
+        main_cpu_s = time.thread_time() - main0
         master_cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
         outs = [p.communicate(timeout=120)[0] for p in procs]
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -110,6 +146,12 @@ def run(
         "wait_p99_ms": max((p99 for _, p99 in waits), default=None),
         "utilisation": [s["busy_s"] / s["active_s"] for s in stats if s["active_s"] > 0],
         "worker_jobs": [s["jobs"] for s in stats],
+        # the master's main thread per job: the search's ask and tell, and the rest (the
+        # wire, the event log, the loop); its other threads are the transport's
+        "main_thread_us_per_job": {
+            **{name: 1e6 * s / summary["evaluations"] for name, s in spent.items()},
+            "all": 1e6 * main_cpu_s / summary["evaluations"],
+        },
     }
 
 
@@ -120,6 +162,7 @@ def scale(
     symreg_generations: int,
     stopping: str,
     kinds: list[str],
+    split: bool = False,
 ) -> None:
     """Throughput against the number of workers, trivial jobs and symreg ``tiny`` jobs."""
     trivial_sets = {"budget.evaluations": str(trivial_jobs), "steps_per_env": "1"}
@@ -137,7 +180,7 @@ def scale(
         if kind.split()[0] not in kinds:
             continue
         for n in counts:
-            r = run(task, "tiny", sets, n, f"bs{n}", extra, stopping)
+            r = run(task, "tiny", sets, n, f"bs{n}", extra, stopping, split)
             steady = r["steady_jobs_per_s"]
             print(
                 f"| {kind} | {n} | {steady:.0f} | {r['jobs_per_s']:.0f} | "
@@ -149,6 +192,14 @@ def scale(
                 f"{r['jobs_per_s']:.0f} | | | | | | |",
                 flush=True,
             )
+            if split:
+                us = r["main_thread_us_per_job"]
+                rest = us["all"] - us["ask"] - us["tell"]
+                print(
+                    f"  master main thread per job: {us['all']:.0f} us = ask {us['ask']:.0f} + "
+                    f"tell {us['tell']:.0f} + the rest {rest:.0f} (wire, event log, loop)",
+                    flush=True,
+                )
 
 
 def main() -> None:
@@ -170,10 +221,14 @@ def main() -> None:
         "--kinds", nargs="+", default=["trivial", "symreg"], choices=["trivial", "symreg"],
         help="with --scale: which jobs",
     )  # fmt: skip
+    ap.add_argument(
+        "--split", action="store_true",
+        help="with --scale: also the master's main-thread CPU per job in ask, tell, the rest",
+    )  # fmt: skip
     a = ap.parse_args()
     extra = [] if a.max_batch is None else ["--max-batch", str(a.max_batch)]
     if a.scale:
-        scale(a.scale, extra, a.trivial_jobs, a.symreg_generations, a.stopping, a.kinds)
+        scale(a.scale, extra, a.trivial_jobs, a.symreg_generations, a.stopping, a.kinds, a.split)
         return
     trivial_sets = {
         "budget.evaluations": str(a.trivial_jobs),
