@@ -53,3 +53,12 @@ def test_the_checker_finds_broken_tasks_and_only_their_breach(cls, needle):
     task = cls({"threshold": 0.4, "steps_per_env": 4, "mutation_rate": 0.2})
     problems = check_task(task)
     assert problems and all(needle in p for p in problems), problems
+
+
+def test_a_tasks_hmax_is_worked_out_once_and_cannot_be_changed():
+    task, _ = build(resolve_spec("quadruped", "tiny", "both", None, {}, seed=1))
+    hmax = task.hmax
+    assert task.hmax is hmax  # the evaluator reads it per job
+    assert list(hmax) == [o.hmax for o in task.objectives]
+    with pytest.raises(ValueError):
+        hmax[0] = 2.0

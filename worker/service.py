@@ -369,18 +369,15 @@ class Worker:
         """Called after every step: at most every ``heartbeat_s`` tell the master this worker
         is alive and busy (it extends the leases of all of this worker's jobs)."""
         next_beat = time.monotonic() + self.heartbeat_s
-        beat = encode(
-            "heartbeat",
-            self.keys.run_id,
-            {"worker": self.worker_id, "job_id": job.job_id, "attempt": job.attempt},
-        )
         session, key, every = self.session, self.keys.heartbeat, self.heartbeat_s
+        body = {"worker": self.worker_id, "job_id": job.job_id, "attempt": job.attempt}
 
         def tick(_env: int, _h: Sequence[float]) -> None:
             nonlocal next_beat
             now = time.monotonic()
             if now >= next_beat:
-                session.put(key, beat)
+                # encoded only when due: most cheap jobs end before their first beat
+                session.put(key, encode("heartbeat", self.keys.run_id, body))
                 next_beat = now + every
 
         return tick

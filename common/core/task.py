@@ -13,6 +13,7 @@ there too) or given directly as ``module:Class``.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import os
@@ -71,9 +72,13 @@ class Task(ABC):
     def steps_per_env(self) -> int:
         return int(self.config["steps_per_env"])
 
-    @property
+    @functools.cached_property
     def hmax(self) -> np.ndarray:
-        return np.array([o.hmax for o in self.objectives], dtype=np.float64)
+        """Per-objective per-step maxima, read-only. Worked out once: a task's objectives are
+        fixed by its config, and the evaluator reads this for every job."""
+        hmax = np.array([o.hmax for o in self.objectives], dtype=np.float64)
+        hmax.flags.writeable = False
+        return hmax
 
     def thresholds(self) -> np.ndarray:
         """Per-objective success thresholds on per-environment values."""
