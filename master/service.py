@@ -130,6 +130,7 @@ class MasterService:
         self._next_checkpoint = time.perf_counter() + self.checkpoint_s
         self._config_reply = encode("config", keys.run_id, spec.to_json())
         self._ack = encode("ack", keys.run_id, {})
+        self._idle = encode("idle", keys.run_id, {})
         self._owns_session = session is None
         self.session = open_session(config) if session is None else session
         self._declare()
@@ -493,11 +494,10 @@ class MasterService:
             self.counters.peak_jobs_out = max(self.counters.peak_jobs_out, len(self.in_flight))
         if not self.parked:
             self._starved_since = None  # every request served: nobody waits
-        idle = encode("idle", self.keys.run_id, {})
         while self.parked and now - self.parked[0][0] > PARK_S:
             query = self.parked.popleft()[1]
             with query:
-                query.reply(query.key_expr, idle)
+                query.reply(query.key_expr, self._idle)
             if self.search.jobs and not self.search.done:
                 self.counters.idle_replies += 1
 

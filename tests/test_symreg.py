@@ -90,3 +90,15 @@ def test_crowding_with_and_without_stopping_has_identical_history():
     assert steps["both"] < steps["none"]
     assert variants["none"]["ws1bs1"] == steps["both"]
     assert variants["none"] == variants["both"]
+
+
+def test_crowding_distance_adds_each_points_summed_difference_in_point_order():
+    rng = np.random.default_rng(4)
+    points = [7, 2, 11, 5]
+    a = {p: rng.normal(size=1000).astype(np.float32) for p in points}
+    b = {p: rng.normal(size=1000).astype(np.float32) for p in reversed(points)}
+    expected = 0.0
+    for p in sorted(points):  # the definition, point by point
+        expected += float(np.sum(np.abs(a[p].astype(np.float64) - b[p])))
+    assert SymbolicRegressionTask.distance(a, b) == expected
+    assert SymbolicRegressionTask.distance(a, a) == 0.0

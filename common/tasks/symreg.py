@@ -286,8 +286,8 @@ class SymbolicRegressionTask(Task):
         i = int(rng.integers(len(a)))
         _, out_a = evaluate_tree(a, self._probe, record=True)
         _, out_b = evaluate_tree(b, self._probe, record=True)
-        target = out_a[i]
-        distance = np.array([float(np.mean(np.abs(o - target))) for o in out_b])
+        # every node of b at once: each row's mean is the same pairwise sum as its own mean
+        distance = np.abs(np.stack(out_b) - out_a[i]).mean(axis=1)
         weights = 1.0 / (1.0 + distance)
         j = int(rng.choice(len(b), p=weights / weights.sum()))
         sub_a, sub_b = a.subtree(i), b.subtree(j)
@@ -299,9 +299,14 @@ class SymbolicRegressionTask(Task):
     @staticmethod
     def distance(outputs_a: dict[int, np.ndarray], outputs_b: dict[int, np.ndarray]) -> float:
         """Sum over points of the summed absolute output differences (deterministic crowding)."""
+        envs = sorted(outputs_a)
+        a = np.stack([outputs_a[env] for env in envs]).astype(np.float64)
+        b = np.stack([outputs_b[env] for env in envs])
+        # one row per point: each row's sum is the same pairwise sum as that point's own, and
+        # the points are added in the same order
         total = 0.0
-        for env in sorted(outputs_a):
-            total += float(np.sum(np.abs(outputs_a[env].astype(np.float64) - outputs_b[env])))
+        for point_sum in np.abs(a - b).sum(axis=1).tolist():
+            total += point_sum
         return total
 
     # ---------------------------------------------------------------- simulation
