@@ -51,7 +51,8 @@ log = logging.getLogger("evo.master")
 PARK_S = 2.0  # a parked job request is answered "idle" after this long (workers ask again)
 MAX_BATCH = 64  # jobs in one reply, whatever a worker asks for
 CAPACITY_S = 5.0  # workers kept waiting by the population this long on end: say so
-DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" this long
+DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" at least this long,
+DONE_WAIT_S = 5.0  # and until every worker still there has left, at most this long
 MAX_JOB_FAILURES = 3  # a genome whose evaluation raised this often ends the run
 
 
@@ -543,14 +544,20 @@ class MasterService:
         self._published_version = version
 
     def _say_done(self) -> None:
+        """Answer "done" to every job request until the workers have left: a worker whose
+        request crosses a slow, lossy link, or who is still finishing its last job, would
+        otherwise ask a master that is gone and wait for it for ever."""
         done = encode("done", self.keys.run_id, {"stop_reason": self.search.stop_reason})
-        until = time.perf_counter() + DONE_GRACE_S
+        start = time.perf_counter()
         while True:
             while self.parked:
                 query = self.parked.popleft()[1]
                 with query:
                     query.reply(query.key_expr, done)
-            if time.perf_counter() >= until:
+            waited = time.perf_counter() - start
+            if waited >= DONE_WAIT_S or (
+                waited >= DONE_GRACE_S and not self.workers_seen - self.gone
+            ):
                 break
             try:
                 kind, data = self.inbox.get(timeout=0.05)
@@ -558,6 +565,11 @@ class MasterService:
                 continue
             if kind == "query":
                 self._on_job_request(data)
+            elif kind == "gone":  # told, and left (its jobs no longer matter)
+                self.gone.add(data)
+            elif kind == "joined":
+                self.workers_seen.add(data)
+                self.gone.discard(data)
 
     # ------------------------------------------------------------- checkpoint
     def checkpoint(self) -> None:

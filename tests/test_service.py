@@ -10,7 +10,7 @@ import msgpack
 import zenoh
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, open_session, session_config
-from evo_iupg.common.transport.wire import SCHEMA_VERSION, encode
+from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode
 from evo_iupg.master import service
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
@@ -200,3 +200,41 @@ def test_jobs_a_worker_passed_over_are_requeued_when_a_later_ones_result_arrives
     lost_genomes = {e["genome_id"] for e in requeues}
     assert all(sum(e["genome_id"] == g for e in evaluated) == 1 for g in lost_genomes)
     assert summary["evaluations"] == 80 and summary["wall_s"] < 60
+
+
+def test_a_worker_that_asks_after_the_grace_still_hears_done(tmp_path):
+    # a worker whose request crosses a slow, lossy link, or that is still on its last job,
+    # asks after the run has ended: the master keeps answering while such a worker is there
+    heard: list[object] = []
+    threads: list[threading.Thread] = []
+
+    def late(endpoint, keys):
+        def ask_late() -> None:
+            session = open_session(session_config("client", [], [endpoint]))
+            token = session.liveliness().declare_token(keys.worker("late"))
+            try:
+                events = tmp_path / "run" / "events.jsonl"
+                deadline = time.monotonic() + 60
+                while time.monotonic() < deadline:  # the run's end is logged
+                    if events.exists() and b'"type":"budget"' in events.read_bytes():
+                        break
+                    time.sleep(0.05)
+                time.sleep(service.DONE_GRACE_S + 0.5)
+                hello = encode("hello", keys.run_id, {"worker": "late", "want": 1})
+                for reply in session.get(keys.next, payload=hello, timeout=3.0):
+                    if reply.ok is not None:
+                        heard.append(decode(reply.ok.payload.to_bytes(), keys.run_id)[0])
+            finally:
+                token.undeclare()
+                session.close()
+
+        thread = threading.Thread(target=ask_late, daemon=True)
+        thread.start()
+        threads.append(thread)
+
+    summary, _ = serve(
+        tmp_path, {"budget.evaluations": "40", "threshold": "0.99"}, run_id="t9", before_run=late
+    )
+    threads[0].join(timeout=30)
+    assert summary["evaluations"] == 40
+    assert heard == ["done"]
