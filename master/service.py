@@ -568,8 +568,7 @@ class MasterService:
             elif kind == "gone":  # told, and left (its jobs no longer matter)
                 self.gone.add(data)
             elif kind == "joined":
-                self.workers_seen.add(data)
-                self.gone.discard(data)
+                self._handle(kind, data)
 
     # ------------------------------------------------------------- checkpoint
     def checkpoint(self) -> None:

@@ -213,10 +213,10 @@ def test_a_worker_that_asks_after_the_grace_still_hears_done(tmp_path):
             session = open_session(session_config("client", [], [endpoint]))
             token = session.liveliness().declare_token(keys.worker("late"))
             try:
-                events = tmp_path / "run" / "events.jsonl"
+                run_dir = tmp_path / "run"
                 deadline = time.monotonic() + 60
                 while time.monotonic() < deadline:  # the run's end is logged
-                    if events.exists() and b'"type":"budget"' in events.read_bytes():
+                    if any(e["type"] == "budget" for e in read_events(run_dir)):
                         break
                     time.sleep(0.05)
                 time.sleep(service.DONE_GRACE_S + 0.5)
