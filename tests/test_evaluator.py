@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import variant_steps
 from evo_iupg.common.core.bound import bound_from_known, fitness
-from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.evaluator import _OtherEnvs, evaluate
 from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
 from evo_iupg.common.core.rng import DeferredGenerator, evaluation_rng, master_rng
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from synthetic import SyntheticTask
 
 SEED = 5
@@ -246,3 +248,70 @@ def test_an_evaluations_cpu_is_its_own_threads_not_the_whole_process():
         spinner.join(timeout=5.0)
     assert res.wall_s >= 0.3 and process_cpu >= 0.1  # the spinner did burn CPU meanwhile
     assert res.cpu_s < 0.05
+
+
+def _loop_sums(training_set, current, rows, sizes):
+    """The definition: add every other environment's row in training-set order from 0.0."""
+    total = [0.0] * len(rows[training_set[0]])
+    magnitude = [0.0] * len(total)
+    for env in training_set:
+        if env == current:
+            continue
+        for k in range(len(total)):
+            total[k] += rows[env][k]
+            magnitude[k] += sizes[env][k]
+    return total, magnitude
+
+
+_SPECIAL = np.array([0.0, -0.0, 1.0, -1.0, 1e-300, 1e300, 0.1])
+
+
+def _rows(rng: np.random.Generator, n: int, n_obj: int) -> list[list[float]]:
+    """Rows of floats of mixed magnitudes (so that sums round), a third of them special."""
+    values = rng.uniform(-1, 1, (n, n_obj)) * 10.0 ** rng.integers(-8, 8, (n, n_obj))
+    special = rng.random((n, n_obj)) < 1 / 3
+    values[special] = rng.choice(_SPECIAL, int(special.sum()))
+    return values.tolist()
+
+
+@settings(max_examples=200, deadline=None)
+@given(n_envs=st.integers(1, 40), n_obj=st.integers(1, 3), seed=st.integers(0, 2**32 - 1))
+def test_the_other_environments_sums_are_the_loops_bit_for_bit(n_envs, n_obj, seed):
+    """Known, finished, cut-short and queued environments, settled in any order: each sum
+    equals the per-environment Python loop's, signed zeros included (a known environment that
+    is also queued keeps counting with its known values, as the loop had it)."""
+    rng = np.random.default_rng(seed)
+    training_set = tuple(range(n_envs))
+    kinds = rng.integers(0, 3, n_envs)  # per environment: 0 known, 1 queued, 2 both
+    kinds[rng.integers(n_envs)] = 1  # at least one is queued
+    order = [int(env) for env in rng.permutation(np.flatnonzero(kinds > 0))]
+    hmax = _rows(rng, 1, n_obj)[0]
+    known_rows = _rows(rng, n_envs, n_obj)
+    known = {env: known_rows[env] for env in training_set if kinds[env] != 1}
+    job = Job(
+        job_id=1,
+        genome_id=1,
+        genome=None,
+        epoch=0,
+        base=0,
+        envs=tuple(order),
+        training_set=training_set,
+        known=known,
+        bar=np.zeros((0, n_obj)),
+    )
+    abs_hmax = [abs(h) for h in hmax]
+    others = _OtherEnvs(job, hmax, abs_hmax)
+    rows = {env: known.get(env, hmax) for env in training_set}
+    sizes = {env: [abs(x) for x in known[env]] if env in known else abs_hmax for env in rows}
+    settled_rows, settled_sizes = _rows(rng, n_envs, n_obj), np.abs(_rows(rng, n_envs, n_obj))
+    for env in order:
+        got = others.excluding(env)
+        want = _loop_sums(training_set, env, rows, sizes)
+        assert [[x.hex() for x in part] for part in got] == [
+            [x.hex() for x in part] for part in want
+        ]
+        # it finished or was cut short: its value or its partial bound, and their sizes
+        settled = settled_rows[env], settled_sizes[env].tolist()
+        if env not in known:
+            rows[env], sizes[env] = settled
+        others.settle(env, *settled)

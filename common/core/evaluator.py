@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from functools import reduce
+from operator import add
 
 import numpy as np
 from evo_iupg.common.core.accounting import variant_steps
@@ -103,6 +105,54 @@ class _Bar:
         return any_dominates(self.rows, u, self.rule)
 
 
+class _OtherEnvs:
+    """``C_k`` and its magnitude: per objective, the summed bounds of every training
+    environment but the one being simulated (known values, finished values, the partial bounds
+    of environments cut short, ``Hmax`` for those still queued).
+
+    The terms are kept per objective in training-set order, and one changes only when its
+    environment settles, so each sum is a C-level ``reduce`` over a column instead of a
+    Python loop over the training set that works every term out afresh per environment (O(E^2)
+    Python per job: a third of a stopped symreg job at 30 points). The sums are the loop's, bit
+    for bit: from 0.0, in training-set order, the excluded term skipped.
+    """
+
+    def __init__(self, job: Job, hmax: list[float], abs_hmax: list[float]) -> None:
+        queued = set(job.envs)
+        self.position = {env: i for i, env in enumerate(job.training_set)}
+        rows: list[list[float]] = []
+        sizes: list[list[float]] = []
+        for env in job.training_set:
+            if env in job.known:
+                rows.append([float(x) for x in job.known[env]])
+                sizes.append([abs(x) for x in rows[-1]])
+            elif env in queued:
+                rows.append(hmax)
+                sizes.append(abs_hmax)
+            else:
+                raise ValueError(f"job {job.job_id}: environment {env} neither known nor queued")
+        self.terms = [list(column) for column in zip(*rows, strict=True)]
+        self.sizes = [list(column) for column in zip(*sizes, strict=True)]
+        self.known = job.known
+
+    def excluding(self, current: int) -> tuple[list[float], list[float]]:
+        i = self.position[current]
+        return (
+            [reduce(add, column[i + 1 :], reduce(add, column[:i], 0.0)) for column in self.terms],
+            [reduce(add, column[i + 1 :], reduce(add, column[:i], 0.0)) for column in self.sizes],
+        )
+
+    def settle(self, env: int, row: list[float], size: list[float]) -> None:
+        """``env`` is finished or cut short: from now on it counts with ``row``."""
+        if env in self.known:  # a known environment always counts with its known values
+            return
+        i = self.position[env]
+        for column, x in zip(self.terms, row, strict=True):
+            column[i] = x
+        for column, x in zip(self.sizes, size, strict=True):
+            column[i] = x
+
+
 def evaluate(
     task: Task,
     job: Job,
@@ -146,35 +196,10 @@ def evaluate(
     arrivals: list[tuple[int, np.ndarray]] = []
     polls = 0
 
-    def other_envs(current: int) -> tuple[list[float], list[float]]:
-        # C_k and its magnitude: bounds of every training environment but the current one
-        total = [0.0] * n_obj
-        magnitude = [0.0] * n_obj
-        for env in job.training_set:
-            if env == current:
-                continue
-            if env in job.known:
-                row = job.known[env]
-                size = [abs(x) for x in row]
-            elif env in values:
-                row = values[env]
-                size = [abs(x) for x in row]
-            elif env in partial:
-                sums, done = partial[env]
-                row = [env_bound(s, done, t, h) for s, h in zip(sums, hmax, strict=True)]
-                size = [(abs(s) + (t - done) * a) / t for s, a in zip(sums, abs_hmax, strict=True)]
-            elif env in queued:
-                row, size = hmax, abs_hmax
-            else:
-                raise ValueError(f"job {job.job_id}: environment {env} neither known nor queued")
-            for k in range(n_obj):
-                total[k] += row[k]
-                magnitude[k] += size[k]
-        return total, magnitude
-
     watched = bar_source is not None  # a live front may still arrive
+    others = _OtherEnvs(job, hmax, abs_hmax)
     for position, env in enumerate(job.envs):
-        const, const_size = other_envs(env)
+        const, const_size = others.excluding(env)
         sums = [0.0] * n_obj
         done = 0
 
@@ -239,6 +264,7 @@ def evaluate(
         steps[env] = done
         if finished and done == t:
             values[env] = [env_value(s, t) for s in sums]
+            others.settle(env, values[env], [abs(x) for x in values[env]])
         else:
             if finished:
                 raise BrokenEpisode(
@@ -246,6 +272,11 @@ def evaluate(
                     f"steps_per_env is {t}"
                 )
             partial[env] = (sums, done)
+            others.settle(
+                env,
+                [env_bound(s, done, t, h) for s, h in zip(sums, hmax, strict=True)],
+                [(abs(s) + (t - done) * a) / t for s, a in zip(sums, abs_hmax, strict=True)],
+            )
             if stopped is None:
                 stopped = StopRecord(env=env, step=done, reason=STOP_WITHIN, bound=[])
         if first_dominated is not None and stopping.between and position + 1 < len(job.envs):
