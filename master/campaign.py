@@ -58,7 +58,13 @@ from evo_iupg.common.transport.session import CampaignKeys, open_session, sessio
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
 from evo_iupg.master.analysis.costs import write_cost_table
 from evo_iupg.master.embedded import child_command, free_loopback_port, stop_workers
-from evo_iupg.master.run import RunSpec, resolve_spec, run_serial, spec_from_run_dir
+from evo_iupg.master.run import (
+    RunSpec,
+    checked_task,
+    resolve_spec,
+    run_serial,
+    spec_from_run_dir,
+)
 from evo_iupg.master.rundir import (
     CHECKPOINT,
     CONFIG,
@@ -183,6 +189,7 @@ def expand_plan(data: Mapping[str, Any], where: str) -> list[PlannedRun]:
             for stopping in stoppings:
                 try:
                     spec = resolve_spec(task, preset, stopping, None, overrides, seed)
+                    checked_task(spec)  # what only the task and its search can refuse
                 except BadInput as exc:
                     raise bad(f"{prefix}{exc}") from None
                 valid = {key: spec.config[key] for key in sorted(overrides)}
@@ -638,7 +645,10 @@ def _run_one(
         _failed(index, i, run_dir, f"internal error: {type(exc).__name__}: {message}")
     else:
         summary = read_json(run_dir / SUMMARY)
-        write_cost_table(run_dir)  # the compact table the campaign report reads (no events)
+        try:  # the compact table the campaign report reads (no events)
+            write_cost_table(run_dir)
+        except BadInput as exc:  # the run is done whatever its table: the report rebuilds it
+            print(f"{run_dir}: no cost table written ({exc})", flush=True)
         index.set_status(i, DONE, summary=summary)
         print(
             f"{run_dir}: done, success={summary['success']} ({summary['stop_reason']}) "

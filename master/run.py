@@ -84,22 +84,31 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
 
 
 def build(spec: RunSpec) -> tuple[Task, Search]:
-    task = load_task_class(spec.task_name)(spec.config)
+    task = checked_task(spec)
     rng = master_rng(spec.seed)
     budget = Budget.from_config(spec.config)
     order = spec.config["order"]
     account_orders = not (spec.stopping.within or spec.stopping.between)
     population = int(spec.config["population"])
     if task.algorithm == "crowding":
-        if population % 2:
+        return task, DeterministicCrowding(task, rng, population, budget, order, account_orders)
+    rule = spec.config["dominance"]
+    return task, ParetoShapingGA(task, rng, population, budget, order, rule, account_orders)
+
+
+def checked_task(spec: RunSpec) -> Task:
+    """The run's task, once it and its search accept the config: everything :func:`build`
+    would refuse (BadInput), found without building the population, so that a campaign
+    can check its whole plan before it runs anything."""
+    task = load_task_class(spec.task_name)(spec.config)
+    if task.algorithm == "crowding":
+        if int(spec.config["population"]) % 2:
             raise BadInput("config key 'population': deterministic crowding needs an even size")
         if not isinstance(task, CrowdingTask):
             raise BadInput(f"task {spec.task_name}: crowding needs crossover and distance")
-        return task, DeterministicCrowding(task, rng, population, budget, order, account_orders)
-    if task.algorithm != "pareto":
+    elif task.algorithm != "pareto":
         raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
-    rule = spec.config["dominance"]
-    return task, ParetoShapingGA(task, rng, population, budget, order, rule, account_orders)
+    return task
 
 
 def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.rundir import EVALUATION_MARK
 
 TIMEOUT = 180  # seconds for any one command of these tests
+HERE = Path(__file__).parent  # failing_tasks is imported from here
 
 
 def write(path: Path, text: str) -> Path:
@@ -103,6 +104,16 @@ GOOD_ENTRY = '[[runs]]\ntask = "symreg"\npreset = "tiny"\n'
             "is the same run as symreg-tiny-s1-both",  # the tiny preset's population is 40
         ),
         ("seeds = [1]\n" + GOOD_ENTRY + "set = { seed = 4 }\n", "the seed is chosen by seeds"),
+        # refused by the task or its search, not by the config's fields: still before any run
+        (
+            "seeds = [1]\n" + GOOD_ENTRY + GOOD_ENTRY + "set = { population = 41 }\n",
+            "[[runs]] #2 (symreg): config key 'population': deterministic crowding needs an even",
+        ),
+        (
+            'seeds = [1]\n[[runs]]\ntask = "quadruped"\npreset = "tiny"\n'
+            "set = { thresholds = [0.1, 0.1] }\n",
+            "config key 'thresholds': the quadruped needs 3 values",
+        ),
         ("seeds = [1]\n", "no [[runs]] entries"),
         ("seeds = [1\n", "malformed plan"),
     ],
@@ -253,22 +264,43 @@ def test_rerun_runs_one_finished_run_again_from_scratch_and_leaves_the_others(tm
 
 
 def test_a_failed_run_is_recorded_and_the_campaign_goes_on(tmp_path):
-    # an odd population passes the config check but deterministic crowding refuses it at build
+    # a task with a bug: every episode raises (tests/failing_tasks.py)
     plan = write(
         tmp_path / "plan.toml",
-        "seeds = [1]\n" + GOOD_ENTRY + "set = { population = 41 }\n" + GOOD_ENTRY,
+        'seeds = [1]\n[[runs]]\ntask = "failing_tasks:RaisingTask"\npreset = "tiny"\n' + GOOD_ENTRY,
     )
     out = tmp_path / "camp"
-    result = evo("campaign", str(plan), "--out", str(out), "--workers", "0", timeout=TIMEOUT)
+    result = evo(
+        "campaign", str(plan), "--out", str(out), "--workers", "0", cwd=HERE, timeout=TIMEOUT
+    )
     assert result.returncode == 1, result.stderr
     bad, good = index(out)["runs"]
-    assert bad["status"] == "failed" and "even" in bad["error"] and bad["summary"] is None
+    assert bad["status"] == "failed" and "a bug in the task" in bad["error"]
+    assert bad["summary"] is None
     assert good["status"] == "done" and good["summary"]["success"] is True
     # the campaign's progress: which run of how many, and how many are done
     assert f"campaign camp: run 2/2 {good['name']} (starting; 0 done, 1 failed" in result.stderr
     failed_lines = [line for line in result.stderr.splitlines() if "failed:" in line]
     assert len(failed_lines) == 1 and bad["name"] in failed_lines[0], result.stderr
     assert result.stdout.strip().splitlines()[-1].endswith("2 runs: 1 done, 1 failed")
+
+
+def test_a_symreg_run_its_budget_ends_before_a_generation_is_done_and_reported(tmp_path):
+    plan = write(
+        tmp_path / "plan.toml",
+        "seeds = [1]\n" + GOOD_ENTRY + "set = { budget = { evaluations = 50 } }\n",
+    )
+    out = tmp_path / "camp"
+    args = ("campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet")
+    for _ in range(2):  # and running it again finds nothing left to do
+        result = evo(*args, timeout=TIMEOUT)
+        assert result.returncode == 0, result.stderr
+        (run,) = index(out)["runs"]
+        assert run["status"] == "done" and run["summary"]["evaluations"] == 50
+    report = evo("report", str(out), timeout=TIMEOUT)
+    assert report.returncode == 0, report.stderr
+    assert "symreg: 1 run left out of Fig. 7" in report.stdout
+    assert f"{run['name']} (0 generations)" in report.stdout
 
 
 def test_the_campaign_state_message_round_trips_and_bad_ones_are_rejected():

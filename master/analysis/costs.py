@@ -104,9 +104,8 @@ def cost_table(run_dir: Path) -> dict[str, Any]:
     run = load_run(Path(run_dir))
     if run.summary is None:
         raise BadInput(f"{run.run_dir}: no {SUMMARY} (the run did not finish: no history hash)")
+    # a run whose budget ended before its first generation has none: its table is empty
     gens = [e for e in run.events if e.get("type") == "generation"]
-    if not gens:
-        raise BadInput(f"{run.run_dir}: no generation events (not a symreg run?)")
     config = run.spec.get("config", {})
     table = {
         "task": run.spec.get("task"),
@@ -147,8 +146,6 @@ def checked_table(table: Any, where: str) -> dict[str, Any]:
             raise BadInput(f"{where}: {key} is not a list as long as generation")
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in series):
             raise BadInput(f"{where}: {key} holds a value that is not a number")
-    if n < 3:
-        raise BadInput(f"{where}: {n} generations; a quadratic fit needs at least 3")
     if any(b <= a for a, b in zip(table["generation"], table["generation"][1:], strict=False)):
         raise BadInput(f"{where}: generation is not increasing")
     return table

@@ -34,6 +34,7 @@ from evo_iupg.master.analysis.stats import (
 MODE_LABELS = {"none": "no stopping", "both": "stopping (within and between)"}
 METRICS = {"steps": "point evaluations", "cpu_s": "CPU seconds"}
 DEFAULT_DEPTH = 7
+MIN_GENERATIONS = 3  # a quadratic fit of cost against generation needs three points
 # the paper's depth-7 fits as it states them, y = run time in hours (Bongard 2011, Fig. 7)
 PAPER_FITS = {
     "none": "1.49e-5 x^2 - 1.19e-5 x - 0.03, r^2 = 0.9999998",
@@ -186,13 +187,24 @@ def depth_result(depth: int, runs: DepthRuns) -> DepthResult:
 def fig7_results(
     tables: list[tuple[str, dict[str, Any]]],
 ) -> tuple[list[DepthResult], list[str]]:
-    """Every depth with at least one complete pair, and the runs of depths without one (left
-    out); no complete pair at all is bad input."""
-    by_depth = pair_runs(tables)
+    """Every depth with at least one complete pair, and the runs left out: those too short to
+    fit (a budget can end a run before its third generation) and those of depths without a
+    complete pair. No complete pair at all is bad input."""
+    short = [
+        f"{label} ({len(t['generation'])} generations)"
+        for label, t in tables
+        if len(t["generation"]) < MIN_GENERATIONS
+    ]
+    by_depth = pair_runs([(lb, t) for lb, t in tables if len(t["generation"]) >= MIN_GENERATIONS])
     results = [depth_result(d, runs) for d, runs in by_depth.items() if runs.pairs]
-    orphans = [label for runs in by_depth.values() if not runs.pairs for label in runs.unpaired]
+    orphans = short + [
+        label for runs in by_depth.values() if not runs.pairs for label in runs.unpaired
+    ]
     if not results:
-        raise BadInput(f"no seed has runs both with and without stopping ({', '.join(orphans)})")
+        raise BadInput(
+            f"no seed has runs of at least {MIN_GENERATIONS} generations (a quadratic fit "
+            f"needs {MIN_GENERATIONS}) both with and without stopping ({', '.join(orphans)})"
+        )
     return results, orphans
 
 
@@ -353,7 +365,10 @@ def fig7_text(results: list[DepthResult], command: str, orphans: list[str] = ())
     if bad:
         lines += ["", f"EXACTNESS VIOLATED in {bad} pairs: see the MISMATCH lines below"]
     if orphans:
-        lines.append(f"left out (depths without a complete pair): {', '.join(orphans)}")
+        lines.append(
+            f"left out (fewer than {MIN_GENERATIONS} generations, or no complete pair at their "
+            f"depth): {', '.join(orphans)}"
+        )
     for r in results:
         lines += ["", *depth_text(r)]
     lines += ["", *savings_table(results)]

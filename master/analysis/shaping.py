@@ -742,11 +742,11 @@ def write_shaping_report(
                 [(r.name, r.table) for r in crowding], out_dir, command, depth
             )
             written += paths
-            notes.append(f"symreg: {len(crowding)} runs, Fig. 7 in fig7.txt")
+            notes.append(f"symreg: {_runs(len(crowding))}, Fig. 7 in fig7.txt")
         except BadInput as exc:
             if depth is not None:
                 raise
-            notes.append(f"symreg: {len(crowding)} runs left out of Fig. 7 ({exc})")
+            notes.append(f"symreg: {_runs(len(crowding))} left out of Fig. 7 ({exc})")
     elif depth is not None:
         raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
     for r in results:
@@ -758,6 +758,10 @@ def write_shaping_report(
     (out_dir / REPORT_FILE).write_text(text, encoding="utf-8")
     written.append(out_dir / REPORT_FILE)
     return text, written, fig7
+
+
+def _runs(n: int) -> str:
+    return f"{n} run" if n == 1 else f"{n} runs"
 
 
 def write_campaign_report(
