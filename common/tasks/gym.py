@@ -237,6 +237,7 @@ class GymTask(Task):
         self._gym = import_gymnasium()
         self._instances = instances(config)
         self._envs: dict[int, Any] = {}
+        self._rendered: Any = None  # the environment last simulated: the one frames show
         probe = self._env(0)
         self.spaces = Spaces.of(self._gym, probe, self.env_id)
         self._lo, self._hi = reward_bounds(
@@ -281,6 +282,9 @@ class GymTask(Task):
 
     def _env(self, env_id: int) -> Any:
         env = self._envs.get(env_id)
+        if env is not None and self.visual and not env.render_mode:
+            env.close()  # made before frames were asked for (the constructor's probe)
+            env = None
         if env is None:
             kwargs, _ = self._instances[env_id]
             extra = {}
@@ -307,7 +311,7 @@ class GymTask(Task):
 
     # ---------------------------------------------------------------- simulation
     def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
-        env = self._env(env_id)
+        env = self._rendered = self._env(env_id)
         _, reset_seed = self._instances[env_id]
         net = self.policy(genome)
         spaces = self.spaces
@@ -328,10 +332,11 @@ class GymTask(Task):
     def render_frame(self, width: int, height: int) -> np.ndarray:
         from PIL import Image
 
-        frames = [env.render() for env in self._envs.values() if env.render_mode]
-        if not frames or frames[-1] is None:
+        env = self._rendered
+        frame = env.render() if env is not None and env.render_mode else None
+        if frame is None:
             raise BadInput(f"{self.env_id} renders no rgb_array frames")
-        image = Image.fromarray(np.asarray(frames[-1], dtype=np.uint8)).resize((width, height))
+        image = Image.fromarray(np.asarray(frame, dtype=np.uint8)).resize((width, height))
         return np.asarray(image, dtype=np.uint8)
 
     def own_checks(self) -> list[str]:
@@ -353,6 +358,7 @@ class GymTask(Task):
         for env in self._envs.values():
             env.close()
         self._envs.clear()
+        self._rendered = None
 
 
 def instances(config: Mapping[str, Any]) -> list[tuple[dict[str, Any], int]]:
