@@ -124,8 +124,6 @@ class MasterService:
             self.task, self.search = self._restore()
         else:
             self.task, self.search = build(spec)  # bad config fails before the run directory
-            self.rundir = RunDir(self.out, resume=resume)
-            self.rundir.write_config(spec.to_json())
         self.progress = Progress(spec, enabled=show_progress)
         self._published_version = -1
         self._next_checkpoint = time.perf_counter() + self.checkpoint_s
@@ -133,7 +131,17 @@ class MasterService:
         self._ack = encode("ack", keys.run_id, {})
         self._idle = encode("idle", keys.run_id, {})
         self._owns_session = session is None
+        # so is an endpoint that cannot be opened: a new run's directory is made only once
+        # the session is open, so that the same command, mended, can simply be run again
         self.session = open_session(config) if session is None else session
+        if not resume:
+            try:
+                self.rundir = RunDir(self.out, resume=resume)
+                self.rundir.write_config(spec.to_json())
+            except BaseException:
+                if self._owns_session:
+                    self.session.close()
+                raise
         self._declare()
 
     # ------------------------------------------------------------------ zenoh side

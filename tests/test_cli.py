@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
+import subprocess
 
 import pytest
-from cli_runner import evo
+from cli_runner import command, evo
 
 # the installed console script next to this interpreter, as a user would call it
 
@@ -101,3 +102,26 @@ def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1, res.stderr  # no pybullet banner, no traceback
     assert needle in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--listen", "tcp/127.0.0.1:99999"], "cannot open a zenoh session: invalid port value"),
+        (["--listen", "bogus:endpoint"], "Endpoints must be of the form"),
+        (["--zenoh-config", "{tmp}/none.json5"], "No such file or directory"),
+    ],
+)
+def test_a_master_that_cannot_open_its_session_says_why_in_one_line_and_makes_no_run_dir(
+    tmp_path, args, needle
+):
+    argv = ["quadruped", "--run-id", "e1", "--preset", "tiny", "--quiet"]
+    argv += [a.format(tmp=tmp_path) for a in args] + ["--out", str(tmp_path / "out")]
+    for _ in range(2):  # the same command again meets the same problem, not a run dir
+        res = subprocess.run(
+            [*command("evo-master"), *argv], capture_output=True, text=True, timeout=60
+        )
+        assert res.returncode == 2, res.stderr
+        (line,) = res.stderr.strip().splitlines()
+        assert needle in line and ".rs:" not in line, line  # no Rust source locations
+        assert not (tmp_path / "out").exists()

@@ -17,6 +17,7 @@ file turns it on, so nothing leaves the endpoints a user named.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,7 +114,7 @@ def session_config(
         try:
             config = zenoh.Config.from_file(str(config_file))
         except Exception as exc:  # zenoh reports parse errors as a generic exception
-            raise BadInput(f"--zenoh-config {config_file}: {' '.join(str(exc).split())}") from None
+            raise BadInput(f"--zenoh-config {config_file}: {zenoh_message(exc)}") from None
     else:
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
@@ -124,9 +125,7 @@ def session_config(
         if connect is not None:
             config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except Exception as exc:
-        raise BadInput(
-            f"bad endpoint in {listen or connect}: {' '.join(str(exc).split())}"
-        ) from None
+        raise BadInput(f"bad endpoint in {listen or connect}: {zenoh_message(exc)}") from None
     if lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return config
@@ -136,4 +135,18 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
     try:
         return zenoh.open(config)
     except Exception as exc:
-        raise BadInput(f"cannot open a zenoh session: {' '.join(str(exc).split())}") from None
+        raise BadInput(f"cannot open a zenoh session: {zenoh_message(exc)}") from None
+
+
+_RUST_PLACE = re.compile(r"\s+at \S+\.rs:\d+\.?")  # where in zenoh's Rust sources it arose
+_JSON5_MESSAGE = re.compile(r'Json5Err\(Message \{ msg: "(.*?)"')
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """A zenoh error as one line for a user: its message, without the Rust source locations
+    and debug wrappers zenoh appends."""
+    text = " ".join(str(exc).split())
+    wrapped = _JSON5_MESSAGE.search(text)
+    if wrapped:
+        text = wrapped.group(1)
+    return _RUST_PLACE.sub("", text).strip() or type(exc).__name__
