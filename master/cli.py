@@ -6,7 +6,9 @@ Bad input: one line on stderr, exit code 2; no traceback.
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -24,6 +26,13 @@ EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 DEBUG_ENV = "EVO_DEBUG"  # set to 1 for tracebacks instead of one-line errors
+
+
+def _sigterm_interrupts() -> None:
+    """SIGTERM (docker stop, the end of a batch job, systemd) stops a master as Ctrl-C does:
+    checkpoint, summary and best genome written, and the run resumes with --resume."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
 def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
@@ -127,6 +136,7 @@ def run(
     quiet: QuietOpt = False,
 ) -> None:
     """Run one experiment on this machine (or continue one with --resume)."""
+    _sigterm_interrupts()
     from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial, spec_from_run_dir
 
     if deterministic and workers:
@@ -203,6 +213,7 @@ def campaign(
     quiet: QuietOpt = False,
 ) -> None:
     """Run every run of a plan into one campaign directory; run it again to resume."""
+    _sigterm_interrupts()
     from evo_iupg.master.campaign import Serving, default_out_dir, read_plan, run_campaign
 
     distributed = bool(listen or connect or zenoh_config is not None)
@@ -261,6 +272,7 @@ def master(
     quiet: QuietOpt = False,
 ) -> None:
     """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
+    _sigterm_interrupts()
     from evo_iupg.common.transport.session import Keys, session_config
     from evo_iupg.master.run import default_out_dir, resolve_spec, spec_from_run_dir
     from evo_iupg.master.service import MasterService

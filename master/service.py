@@ -210,11 +210,12 @@ class MasterService:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict[str, Any]:
-        # Ctrl-C only sets a flag, read between steps, so the checkpoint written on the way
-        # out is never of a state torn in the middle of a tell
-        previous = None
+        # Ctrl-C (and SIGTERM) only sets a flag, read between steps, so the checkpoint written
+        # on the way out is never of a state torn in the middle of a tell
+        previous: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            previous = signal.signal(signal.SIGINT, self._on_sigint)
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                previous[signum] = signal.signal(signum, self._on_sigint)
         interrupted = False
         try:
             with self.progress:
@@ -231,8 +232,8 @@ class MasterService:
                         self.search, workers_alive=len(self.workers_seen - self.gone)
                     )
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGINT, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
             self.rundir.log(self.search.drain_events())
             self.checkpoint()
             if not interrupted:

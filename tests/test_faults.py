@@ -169,9 +169,14 @@ def test_embedded_runs_end_with_a_summary_and_symreg_matches_serial(tmp_path):
     )
 
 
-def test_ctrl_c_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path):
+@pytest.mark.parametrize(
+    ("signum", "workers"),
+    [(signal.SIGINT, 2), (signal.SIGTERM, 2), (signal.SIGTERM, 0)],
+    ids=["ctrl-c", "sigterm", "sigterm-serial"],
+)
+def test_ctrl_c_or_sigterm_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path, signum, workers):
     out = tmp_path / "interrupted"
-    args = ["run", "quadruped", "--preset", "tiny", "--workers", "2", "--quiet"]
+    args = ["run", "quadruped", "--preset", "tiny", "--workers", str(workers), "--quiet"]
     args += ["--set", "budget.evaluations=0", "--set", "thresholds=0.9,0.9,0.9"]
     args += ["--set", "checkpoint_s=0.5", "--out", str(out)]
     proc = subprocess.Popen(
@@ -179,7 +184,7 @@ def test_ctrl_c_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path):
     )
     try:
         wait_for(lambda: evaluations_logged(out) >= 20, 60, "20 evaluations")
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
@@ -187,11 +192,14 @@ def test_ctrl_c_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path):
     assert proc.returncode == 130, err.decode()[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"] == "interrupted" and summary["evaluations"] >= 20
-    assert (out / "checkpoint.pkl").exists()
-    ps = subprocess.run(
-        ["pgrep", "-f", "--", f"--run-id {summary['run_id']}"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert ps.returncode == 1 and ps.stdout.strip() == "", "workers outlived the interrupted run"
+    assert (out / "checkpoint.pkl").exists() and (out / "best.json").exists()
+    if workers:
+        ps = subprocess.run(
+            ["pgrep", "-f", "--", f"--run-id {summary['run_id']}"],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert ps.returncode == 1 and ps.stdout.strip() == "", (
+            "workers outlived the interrupted run"
+        )
