@@ -1,6 +1,6 @@
 """Fig. 7 of Bongard (2011) at the paper's own scale, as a resumable campaign.
 
-Runs the symreg ``paper`` preset (population 2000, 50 -> 100 points, vectors of 1000) for every
+Runs the symreg ``paper`` preset (population 2000, 50 -> 99 points, vectors of 1000) for every
 (target depth, seed) pair with ``--stopping none`` and ``--stopping both``, serially in-process,
 one run per process. Each finished run writes one compact cost table
 ``<out>/d<depth>-s<seed>-<mode>.json`` (cumulative point evaluations and CPU seconds after every

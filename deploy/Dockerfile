@@ -5,6 +5,8 @@ COPY pyproject.toml README.md ./
 COPY common ./common
 COPY master ./master
 COPY worker ./worker
-RUN pip install --no-cache-dir . && useradd --create-home evo
+# /runs belongs to evo: a new named volume mounted there takes the image's owner
+RUN pip install --no-cache-dir . && useradd --create-home evo \
+    && mkdir /runs && chown evo:evo /runs
 USER evo
 WORKDIR /home/evo

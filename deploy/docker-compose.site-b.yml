@@ -5,16 +5,19 @@
 services:
   router:
     build: {context: .., dockerfile: deploy/Dockerfile}
+    init: true  # a real PID 1: stop signals reach the command
     command: evo-router --listen tcp/0.0.0.0:7448 --connect tls/master.example.org:7447 --zenoh-config /opt/zenoh/worker-locked.json5
     volumes: ["/etc/evo:/etc/evo:ro", "./zenoh:/opt/zenoh:ro"]
     restart: on-failure
   worker1:
     build: {context: .., dockerfile: deploy/Dockerfile}
+    init: true  # a real PID 1: stop signals reach the command
     command: evo-worker --run-id demo --connect tcp/router:7448
     depends_on: [router]
     restart: on-failure
   worker2:
     build: {context: .., dockerfile: deploy/Dockerfile}
+    init: true  # a real PID 1: stop signals reach the command
     command: evo-worker --run-id demo --connect tcp/router:7448
     depends_on: [router]
     restart: on-failure
