@@ -95,10 +95,10 @@ app = typer.Typer(
 
 
 # The options `evo run`, `evo-master` (and partly `evo check`, `evo bench`) share.
-TaskArg = Annotated[str, typer.Argument(help="quadruped, arm, symreg, or module:Class")]
+TaskArg = Annotated[str, typer.Argument(help="quadruped, arm, symreg, gym, or module:Class")]
 SeedOpt = Annotated[int | None, typer.Option(help="run seed (overrides config)")]
 StoppingOpt = Annotated[str, typer.Option(help="both, within, between or none")]
-PresetOpt = Annotated[str, typer.Option(help="paper, small or tiny")]
+PresetOpt = Annotated[str, typer.Option(help="paper, small, tiny (quadruped and arm: also medium)")]
 ConfigOpt = Annotated[Path | None, typer.Option(help="TOML or JSON config file")]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="key=value (repeatable)")]
 OutOpt = Annotated[Path | None, typer.Option(help="run directory")]
@@ -115,7 +115,7 @@ def _root() -> None:
 @app.command()
 def run(
     task: Annotated[
-        str | None, typer.Argument(help="quadruped, arm, symreg, or module:Class")
+        str | None, typer.Argument(help="quadruped, arm, symreg, gym, or module:Class")
     ] = None,
     workers: Annotated[
         int | None, typer.Option(min=0, help="local worker processes (default 3); 0: serial")

@@ -7,6 +7,7 @@ import subprocess
 
 import pytest
 from cli_runner import command, evo
+from evo_iupg.master.embedded import free_loopback_port
 
 # the installed console script next to this interpreter, as a user would call it
 
@@ -125,3 +126,16 @@ def test_a_master_that_cannot_open_its_session_says_why_in_one_line_and_makes_no
         (line,) = res.stderr.strip().splitlines()
         assert needle in line and ".rs:" not in line, line  # no Rust source locations
         assert not (tmp_path / "out").exists()
+
+
+def test_a_worker_that_reaches_no_master_within_max_idle_says_so_in_one_line():
+    argv = ["--run-id", "e2", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}"]
+    res = subprocess.run(
+        [*command("evo-worker"), *argv, "--max-idle-s", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 2, res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert "no master reached within --max-idle-s 1 s" in line and ".rs:" not in line, line

@@ -96,9 +96,11 @@ def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session
     while True:
         try:
             return open_session(config)
-        except BadInput:
+        except BadInput as exc:
             if give_up is not None and time.monotonic() > give_up:
-                raise
+                raise BadInput(
+                    f"no master reached within --max-idle-s {max_idle_s:g} s ({exc})"
+                ) from None
             time.sleep(delay)
             delay = min(1.0, delay * 2)
 
