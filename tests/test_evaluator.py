@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import variant_steps
 from evo_iupg.common.core.bound import bound_from_known, fitness
-from evo_iupg.common.core.evaluator import _OtherEnvs, evaluate
+from evo_iupg.common.core.evaluator import _NoOtherEnvs, _OtherEnvs, evaluate
 from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
 from evo_iupg.common.core.rng import DeferredGenerator, evaluation_rng, master_rng
 from hypothesis import given, settings
@@ -263,6 +263,10 @@ def _loop_sums(training_set, current, rows, sizes):
     return total, magnitude
 
 
+def _hexes(sums: tuple[list[float], list[float]]) -> list[list[str]]:
+    return [[x.hex() for x in part] for part in sums]
+
+
 _SPECIAL = np.array([0.0, -0.0, 1.0, -1.0, 1e-300, 1e300, 0.1])
 
 
@@ -305,11 +309,10 @@ def test_the_other_environments_sums_are_the_loops_bit_for_bit(n_envs, n_obj, se
     sizes = {env: [abs(x) for x in known[env]] if env in known else abs_hmax for env in rows}
     settled_rows, settled_sizes = _rows(rng, n_envs, n_obj), np.abs(_rows(rng, n_envs, n_obj))
     for env in order:
-        got = others.excluding(env)
         want = _loop_sums(training_set, env, rows, sizes)
-        assert [[x.hex() for x in part] for part in got] == [
-            [x.hex() for x in part] for part in want
-        ]
+        assert _hexes(others.excluding(env)) == _hexes(want)
+        if n_envs == 1:  # the evaluator's shortcut for one environment
+            assert _hexes(_NoOtherEnvs(n_obj).excluding(env)) == _hexes(want)
         # it finished or was cut short: its value or its partial bound, and their sizes
         settled = settled_rows[env], settled_sizes[env].tolist()
         if env not in known:

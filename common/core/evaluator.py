@@ -153,6 +153,20 @@ class _OtherEnvs:
             column[i] = x
 
 
+class _NoOtherEnvs:
+    """A training set of one environment: every sum is over nothing (0.0), at no cost per
+    job (the single-environment tasks' jobs are the cheapest, and a bench's probe)."""
+
+    def __init__(self, n_obj: int) -> None:
+        self.zeros = [0.0] * n_obj
+
+    def excluding(self, current: int) -> tuple[list[float], list[float]]:
+        return self.zeros, self.zeros
+
+    def settle(self, env: int, row: list[float], size: list[float]) -> None:
+        pass
+
+
 def evaluate(
     task: Task,
     job: Job,
@@ -197,7 +211,7 @@ def evaluate(
     polls = 0
 
     watched = bar_source is not None  # a live front may still arrive
-    others = _OtherEnvs(job, hmax, abs_hmax)
+    others = _OtherEnvs(job, hmax, abs_hmax) if e > 1 else _NoOtherEnvs(n_obj)
     for position, env in enumerate(job.envs):
         const, const_size = others.excluding(env)
         sums = [0.0] * n_obj
