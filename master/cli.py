@@ -10,7 +10,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from evo_iupg.common.core.config import parse_assignments
@@ -33,6 +33,23 @@ def _sigterm_interrupts() -> None:
     checkpoint, summary and best genome written, and the run resumes with --resume."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+
+def _check_resume_flags(
+    ctx: typer.Context, resume: Path, spec: Any, changes: dict[str, bool]
+) -> None:
+    """--resume continues a run as configured: a flag that would configure it differently is
+    refused rather than silently ignored (--preset and --stopping only when they differ from
+    the run's own)."""
+    given = [flag for flag, present in changes.items() if present]
+    for name, own in (("preset", spec.preset), ("stopping", spec.stopping.name)):
+        source = ctx.get_parameter_source(name)
+        if source is not None and source.name != "DEFAULT" and ctx.params[name] != own:
+            given.append(f"--{name} (the run's is {own})")
+    if given:
+        raise BadInput(
+            f"--resume {resume} continues the run as configured: drop {', '.join(given)}"
+        )
 
 
 def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
@@ -114,6 +131,7 @@ def _root() -> None:
 
 @app.command()
 def run(
+    ctx: typer.Context,
     task: Annotated[
         str | None, typer.Argument(help="quadruped, arm, symreg, gym, or module:Class")
     ] = None,
@@ -145,11 +163,14 @@ def run(
         )
     n_workers = 0 if deterministic else (3 if workers is None else workers)
     if resume is not None:
-        if set_ or config is not None or seed is not None or out is not None:
-            raise BadInput(
-                "--resume continues a run as configured: drop --set, --config, --seed, --out"
-            )
         spec = spec_from_run_dir(resume)
+        _check_resume_flags(
+            ctx,
+            resume,
+            spec,
+            {"--set": bool(set_), "--config": config is not None, "--seed": seed is not None,
+             "--out": out is not None},
+        )  # fmt: skip
         if task is not None and task != spec.task_name:
             raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
         out_dir = resume
@@ -250,6 +271,7 @@ def campaign(
 
 
 def master(
+    ctx: typer.Context,
     task: TaskArg,
     run_id: Annotated[str, typer.Option(help="run id: the key space evo/<run-id>/...")],
     listen: Annotated[
@@ -283,6 +305,13 @@ def master(
         raise BadInput("give --listen ENDPOINT (or --connect, or --zenoh-config)")
     if resume is not None:
         spec = spec_from_run_dir(resume)
+        _check_resume_flags(
+            ctx,
+            resume,
+            spec,
+            {"--set": bool(set_), "--config": config is not None, "--seed": seed is not None,
+             "--out": out is not None},
+        )  # fmt: skip
         if spec.task_name != task:
             raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
         out_dir = resume

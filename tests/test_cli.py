@@ -139,3 +139,23 @@ def test_a_worker_that_reaches_no_master_within_max_idle_says_so_in_one_line():
     assert res.returncode == 2, res.stderr
     (line,) = res.stderr.strip().splitlines()
     assert "no master reached within --max-idle-s 1 s" in line and ".rs:" not in line, line
+
+
+def test_resume_refuses_flags_that_would_configure_the_run_differently(tmp_path):
+    run_dir = tmp_path / "run"
+    res = evo(
+        "run", "symreg", "--preset", "tiny", "--workers", "0", "--quiet", "--out", str(run_dir)
+    )
+    assert res.returncode == 0, res.stderr
+    for flags, needle in [
+        (["--preset", "small"], "drop --preset (the run's is tiny)"),
+        (["--stopping", "none"], "drop --stopping (the run's is both)"),
+        (["--seed", "3", "--set", "population=10"], "drop --set, --seed"),
+    ]:
+        res = evo("run", "--resume", str(run_dir), "--workers", "0", "--quiet", *flags)
+        assert res.returncode == 2, res.stderr
+        (line,) = res.stderr.strip().splitlines()
+        assert needle in line, line
+    # the run's own preset and stopping, given again, change nothing: it resumes (and is done)
+    res = evo("run", "--resume", str(run_dir), "--workers", "0", "--quiet", "--preset", "tiny")
+    assert res.returncode == 0, res.stderr
