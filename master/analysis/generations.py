@@ -202,8 +202,8 @@ def fig7_results(
     ]
     if not results:
         raise BadInput(
-            f"no seed has runs of at least {MIN_GENERATIONS} generations (a quadratic fit "
-            f"needs {MIN_GENERATIONS}) both with and without stopping ({', '.join(orphans)})"
+            f"no seed has runs both with and without stopping of at least {MIN_GENERATIONS} "
+            f"generations, as a quadratic fit needs ({', '.join(orphans)})"
         )
     return results, orphans
 
