@@ -8,6 +8,7 @@ as in the run (its bar, its stopping); nothing is told back, so the repeats are 
 To compare two trees, run this file with each tree's interpreter, alternating:
 
     python bench/evaluate_cost.py symreg --preset paper --skip 2000    # generation 1's children
+    python bench/evaluate_cost.py symreg --preset paper --skip 2000 --set points=99  # its end
     python bench/evaluate_cost.py symreg --preset small --skip 300
     python bench/evaluate_cost.py trivial:TrivialTask --preset tiny     # bench/ on the path
 """
@@ -28,9 +29,11 @@ from evo_iupg.common.core.jobs import Job
 from evo_iupg.master.run import build, resolve_spec
 
 
-def collect_jobs(task_name: str, preset: str, stopping: str, skip: int, n: int, seed: int):
+def collect_jobs(
+    task_name: str, preset: str, stopping: str, sets: dict[str, str], skip: int, n: int, seed: int
+):
     """The run's jobs number ``skip`` to ``skip + n``, each told back as the run would."""
-    spec = resolve_spec(task_name, preset, stopping, None, {"budget.cpu_s": "0"}, seed)
+    spec = resolve_spec(task_name, preset, stopping, None, {"budget.cpu_s": "0", **sets}, seed)
     task, search = build(spec)
     jobs: list[Job] = []
     seen = 0
@@ -54,8 +57,10 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], help="key=value, as evo run's")
     a = ap.parse_args()
-    spec, task, jobs = collect_jobs(a.task, a.preset, a.stopping, a.skip, a.jobs, a.seed)
+    sets = dict(kv.split("=", 1) for kv in a.set)
+    spec, task, jobs = collect_jobs(a.task, a.preset, a.stopping, sets, a.skip, a.jobs, a.seed)
     if not jobs:
         sys.exit(f"{a.task}: the run ended before job {a.skip + 1}")
     per_job = []
