@@ -35,21 +35,32 @@ def _sigterm_interrupts() -> None:
         signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
-def _check_resume_flags(
-    ctx: typer.Context, resume: Path, spec: Any, changes: dict[str, bool]
-) -> None:
-    """--resume continues a run as configured: a flag that would configure it differently is
-    refused rather than silently ignored (--preset and --stopping only when they differ from
-    the run's own)."""
-    given = [flag for flag, present in changes.items() if present]
+def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
+    """The spec of the run in ``resume``. --resume continues a run as configured: a flag that
+    would configure it differently is refused rather than silently ignored (--preset and
+    --stopping only when they differ from the run's own), and so is another task."""
+    from evo_iupg.master.run import spec_from_run_dir
+
+    spec = spec_from_run_dir(resume)
+    p = ctx.params
+    flags = {
+        "--set": bool(p.get("set_")),
+        "--config": p.get("config") is not None,
+        "--seed": p.get("seed") is not None,
+        "--out": p.get("out") is not None,
+    }
+    given = [flag for flag, present in flags.items() if present]
     for name, own in (("preset", spec.preset), ("stopping", spec.stopping.name)):
         source = ctx.get_parameter_source(name)
-        if source is not None and source.name != "DEFAULT" and ctx.params[name] != own:
+        if source is not None and source.name != "DEFAULT" and p[name] != own:
             given.append(f"--{name} (the run's is {own})")
     if given:
         raise BadInput(
             f"--resume {resume} continues the run as configured: drop {', '.join(given)}"
         )
+    if task is not None and task != spec.task_name:
+        raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
+    return spec
 
 
 def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
@@ -155,7 +166,7 @@ def run(
 ) -> None:
     """Run one experiment on this machine (or continue one with --resume)."""
     _sigterm_interrupts()
-    from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial, spec_from_run_dir
+    from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial
 
     if deterministic and workers:
         raise BadInput(
@@ -163,16 +174,7 @@ def run(
         )
     n_workers = 0 if deterministic else (3 if workers is None else workers)
     if resume is not None:
-        spec = spec_from_run_dir(resume)
-        _check_resume_flags(
-            ctx,
-            resume,
-            spec,
-            {"--set": bool(set_), "--config": config is not None, "--seed": seed is not None,
-             "--out": out is not None},
-        )  # fmt: skip
-        if task is not None and task != spec.task_name:
-            raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
+        spec = _resumed_spec(ctx, resume, task)
         out_dir = resume
     else:
         if task is None:
@@ -296,7 +298,7 @@ def master(
     """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
     _sigterm_interrupts()
     from evo_iupg.common.transport.session import Keys, session_config
-    from evo_iupg.master.run import default_out_dir, resolve_spec, spec_from_run_dir
+    from evo_iupg.master.run import default_out_dir, resolve_spec
     from evo_iupg.master.service import MasterService
 
     if mode not in ("peer", "router"):
@@ -304,16 +306,7 @@ def master(
     if not listen and not connect and zenoh_config is None:
         raise BadInput("give --listen ENDPOINT (or --connect, or --zenoh-config)")
     if resume is not None:
-        spec = spec_from_run_dir(resume)
-        _check_resume_flags(
-            ctx,
-            resume,
-            spec,
-            {"--set": bool(set_), "--config": config is not None, "--seed": seed is not None,
-             "--out": out is not None},
-        )  # fmt: skip
-        if spec.task_name != task:
-            raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
+        spec = _resumed_spec(ctx, resume, task)
         out_dir = resume
     else:
         spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)

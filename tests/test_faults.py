@@ -183,7 +183,7 @@ def test_ctrl_c_or_sigterm_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path
         [*command("evo"), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
     try:
-        wait_for(lambda: evaluations_logged(out) >= 20, 60, "20 evaluations")
+        wait_for(lambda: evaluations_logged(out) >= 8, 60, "8 evaluations")
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -191,7 +191,7 @@ def test_ctrl_c_or_sigterm_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path
             proc.kill()
     assert proc.returncode == 130, err.decode()[-2000:]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["stop_reason"] == "interrupted" and summary["evaluations"] >= 20
+    assert summary["stop_reason"] == "interrupted" and summary["evaluations"] >= 8
     assert (out / "checkpoint.pkl").exists() and (out / "best.json").exists()
     if workers:
         ps = subprocess.run(

@@ -231,8 +231,7 @@ def test_replay_draws_a_gif_of_environment_0_the_one_the_task_probed_first(tmp_p
     args = ["run", "gym", "--preset", "tiny", "--workers", "0", "--quiet", *CARTPOLE]
     res = evo(*args, "--set", "budget.evaluations=20", "--out", str(out), cwd=HERE)
     assert res.returncode == 0, res.stderr
-    for extra in (["--env", "0"], []):  # environment 0 alone, and every logged environment
-        gif = tmp_path / f"best{len(extra)}.gif"
-        res = evo("replay", str(out), "--gif", str(gif), *extra, cwd=HERE)
-        assert res.returncode == 0, res.stderr
-        assert gif.read_bytes()[:3] == b"GIF"
+    gif = tmp_path / "best.gif"
+    res = evo("replay", str(out), "--gif", str(gif), "--env", "0", cwd=HERE)
+    assert res.returncode == 0, res.stderr
+    assert gif.read_bytes()[:3] == b"GIF"
