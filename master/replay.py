@@ -73,8 +73,10 @@ def replay(
     envs = sorted(logged) or [env if env is not None else task.environments[0]]
     if env is not None and env not in envs:
         envs.append(env)
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if gui and not display:
+        raise BadInput("--gui needs a display (DISPLAY is not set); --gif FILE writes the frames")
     if gui is None:
-        display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         gui = gif is None and display and isinstance(task, SimulatedTask)
     task.visual = gif is not None or gui
     if gui:

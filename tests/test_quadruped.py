@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_runner import evo, evo_all
+from cli_runner import command, evo, evo_all
 from evo_iupg.common.core.rng import evaluation_rng
 from evo_iupg.common.tasks import quadruped
 from evo_iupg.common.tasks.bullet import p
@@ -152,6 +153,20 @@ def test_replay_reproduces_the_logged_fitness_and_renders(exactness_pair, tmp_pa
         assert im.n_frames >= 2
         colours = im.convert("RGB").getcolors(maxcolors=1 << 16)
         assert colours is None or len(colours) > 10  # not a blank frame
+
+
+def test_replay_gui_without_a_display_says_so_in_one_line(exactness_pair):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    res = subprocess.run(
+        [*command("evo"), "replay", str(exactness_pair["both"]), "--gui"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert res.returncode == 2, res.stderr
+    (line,) = res.stderr.strip().splitlines()  # no pybullet banner, no X error
+    assert "--gui needs a display" in line, line
 
 
 def test_report_writes_its_figures(exactness_pair, tmp_path):
