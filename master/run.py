@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,6 +83,31 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
         )
     except (ValueError, KeyError, TypeError) as exc:
         raise BadInput(f"{path}: unusable run config ({type(exc).__name__}: {exc})") from None
+
+
+class StopRequest:
+    """While active, Ctrl-C and SIGTERM only set :attr:`requested`; the run's loop reads it
+    between steps, so the checkpoint written on the way out is never of a state torn in the
+    middle of a tell. Outside the main thread, where signals cannot be caught, it does
+    nothing."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._on_signal)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.requested = True
 
 
 def build(spec: RunSpec) -> tuple[Task, Search]:
@@ -200,8 +227,10 @@ def run_serial(
 
     progress = Progress(spec, enabled=show_progress)
     try:
-        with progress:
+        with progress, StopRequest() as stop:
             while not search.done:
+                if stop.requested:
+                    raise KeyboardInterrupt  # between steps: the state is whole
                 job = search.ask()
                 if job is None:
                     raise RuntimeError("serial run has no job to evaluate but is not done")

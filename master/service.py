@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import signal
-import threading
 import time
 import uuid
 from collections import deque
@@ -42,7 +40,7 @@ from evo_iupg.common.transport.wire import (
     results_from_wire,
 )
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.run import RunSpec, build, restore_search, summary
+from evo_iupg.master.run import RunSpec, StopRequest, build, restore_search, summary
 from evo_iupg.master.rundir import RunDir, read_checkpoint
 from evo_iupg.master.search import Search
 
@@ -112,7 +110,6 @@ class MasterService:
         # this master incarnation: a resumed master ignores results of jobs its dead
         # predecessor issued, whose ids it reuses
         self.issuer = uuid.uuid4().hex[:12]
-        self._interrupted = False
         self.gone: set[str] = set()  # workers whose liveliness token went away
         self.unable: dict[str, str] = {}  # worker -> why it cannot build the task
         self.job_failures: dict[int, int] = {}  # genome -> failed evaluations
@@ -210,17 +207,11 @@ class MasterService:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict[str, Any]:
-        # Ctrl-C (and SIGTERM) only sets a flag, read between steps, so the checkpoint written
-        # on the way out is never of a state torn in the middle of a tell
-        previous: dict[int, Any] = {}
-        if threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
-                previous[signum] = signal.signal(signum, self._on_sigint)
         interrupted = False
         try:
-            with self.progress:
+            with self.progress, StopRequest() as stop:
                 while not self.search.done:
-                    if self._interrupted:
+                    if stop.requested:
                         interrupted = True
                         self.search.stop_reason = "interrupted"
                         break
@@ -232,8 +223,6 @@ class MasterService:
                         self.search, workers_alive=len(self.workers_seen - self.gone)
                     )
         finally:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
             self.rundir.log(self.search.drain_events())
             self.checkpoint()
             if not interrupted:
@@ -246,9 +235,6 @@ class MasterService:
         if self.failure is not None:
             raise RunFailed(f"{self.failure} (checkpoint in {self.out})")
         return result
-
-    def _on_sigint(self, signum: int, frame: Any) -> None:
-        self._interrupted = True
 
     def summary(self) -> dict[str, Any]:
         result = summary(self.spec, self.search, self.counters.dropped_messages)
