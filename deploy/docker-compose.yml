@@ -2,7 +2,7 @@
 # connecting to it by service name: no router is needed (docs/deploy.md).
 # Start:   docker compose -f deploy/docker-compose.yml up --build
 # Resume (the run directory /runs/demo is in the runs volume; docs/deploy.md):
-#   docker compose -f deploy/docker-compose.yml run --rm --service-ports master \
+#   docker compose -f deploy/docker-compose.yml run --rm --service-ports --use-aliases master \
 #     evo-master quadruped --run-id demo --listen tcp/0.0.0.0:7447 --resume /runs/demo
 services:
   master:
