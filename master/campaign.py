@@ -54,6 +54,7 @@ from typing import Any
 import zenoh
 from evo_iupg.common.core.config import flatten
 from evo_iupg.common.core.errors import BadInput, RunFailed
+from evo_iupg.common.core.jobs import STOPPING_NAMES
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
 from evo_iupg.master.analysis.costs import write_cost_table
@@ -77,7 +78,6 @@ from evo_iupg.master.service import MasterService
 
 PLAN_KEYS = ("preset", "runs", "seeds", "set", "stopping")
 ENTRY_KEYS = ("preset", "seeds", "set", "stopping", "task")
-STOPPING_NAMES = ("both", "within", "between", "none")
 DEFAULT_STOPPING = ("both",)
 DEFAULT_PRESET = "paper"  # as for evo run
 

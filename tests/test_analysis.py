@@ -550,8 +550,12 @@ def test_bad_sets_of_cost_tables_are_rejected(tmp_path):
     broken = {k: v for k, v in base[0][1].items() if k != "steps"}
     with pytest.raises(BadInput, match="missing steps"):
         checked_table(broken, "x.json")
-    with pytest.raises(BadInput, match="'within'"):
-        checked_table({**base[0][1], "stopping": "within"}, "x.json")
+    with pytest.raises(BadInput, match="'sometimes' is not a stopping variant"):
+        checked_table({**base[0][1], "stopping": "sometimes"}, "x.json")
+    # a run of another variant is a valid table, which Fig. 7 leaves out by name
+    within = ("d7-s3-within.json", {**base[0][1], "seed": 3, "stopping": "within"})
+    results, left_out = fig7_results([*base, within])
+    assert len(results[0].pairs) == 2 and left_out == ["d7-s3-within.json (stopping within)"]
     with pytest.raises(BadInput, match="cpu_s is not a list as long"):
         checked_table({**base[0][1], "cpu_s": [1.0]}, "x.json")
     lin = {v: [1.0, 2.0, 3.0] for v in VARIANTS}

@@ -15,6 +15,9 @@ STOP_WITHIN = "within"  # stopped during an environment (after a step)
 STOP_BETWEEN = "between"  # stopped at an environment boundary
 
 
+STOPPING_NAMES = ("both", "within", "between", "none")  # the variants a run can be given
+
+
 @dataclass(frozen=True)
 class Stopping:
     """Which early-stopping checks act (the paper's WS x BS variants)."""

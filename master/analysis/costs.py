@@ -25,7 +25,7 @@ from typing import Any
 
 from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.common.core.jobs import Stopping
+from evo_iupg.common.core.jobs import STOPPING_NAMES, Stopping
 from evo_iupg.common.core.task import load_task_class
 from evo_iupg.master.rundir import BEST, CONFIG, EVENTS, SUMMARY, atomic_write_json, read_json
 
@@ -131,10 +131,8 @@ def checked_table(table: Any, where: str) -> dict[str, Any]:
     missing = [k for k in TABLE_KEYS if k not in table]
     if missing:
         raise BadInput(f"{where}: not a cost table (missing {', '.join(missing)})")
-    if table["stopping"] not in MODES:
-        raise BadInput(
-            f"{where}: stopping {table['stopping']!r}; Fig. 7 compares 'none' with 'both'"
-        )
+    if table["stopping"] not in STOPPING_NAMES:  # Fig. 7 leaves out all but none and both
+        raise BadInput(f"{where}: stopping {table['stopping']!r} is not a stopping variant")
     if not isinstance(table["config"], dict):
         raise BadInput(f"{where}: config is not a JSON object")
     if not isinstance(table["front_history_sha256"], str):

@@ -195,11 +195,22 @@ def fig7_results(
         for label, t in tables
         if len(t["generation"]) < MIN_GENERATIONS
     ]
-    by_depth = pair_runs([(lb, t) for lb, t in tables if len(t["generation"]) >= MIN_GENERATIONS])
-    results = [depth_result(d, runs) for d, runs in by_depth.items() if runs.pairs]
-    orphans = short + [
-        label for runs in by_depth.values() if not runs.pairs for label in runs.unpaired
+    other = [
+        f"{label} (stopping {t['stopping']})" for label, t in tables if t["stopping"] not in MODES
     ]
+    by_depth = pair_runs(
+        [
+            (label, t)
+            for label, t in tables
+            if len(t["generation"]) >= MIN_GENERATIONS and t["stopping"] in MODES
+        ]
+    )
+    results = [depth_result(d, runs) for d, runs in by_depth.items() if runs.pairs]
+    orphans = (
+        short
+        + other
+        + [label for runs in by_depth.values() if not runs.pairs for label in runs.unpaired]
+    )
     if not results:
         raise BadInput(
             f"no seed has runs both with and without stopping of at least {MIN_GENERATIONS} "
@@ -366,8 +377,8 @@ def fig7_text(results: list[DepthResult], command: str, orphans: list[str] = ())
         lines += ["", f"EXACTNESS VIOLATED in {bad} pairs: see the MISMATCH lines below"]
     if orphans:
         lines.append(
-            f"left out (fewer than {MIN_GENERATIONS} generations, or no complete pair at their "
-            f"depth): {', '.join(orphans)}"
+            f"left out (fewer than {MIN_GENERATIONS} generations, stopping other than none "
+            f"and both, or no complete pair at their depth): {', '.join(orphans)}"
         )
     for r in results:
         lines += ["", *depth_text(r)]
