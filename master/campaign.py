@@ -189,7 +189,7 @@ def expand_plan(data: Mapping[str, Any], where: str) -> list[PlannedRun]:
             for stopping in stoppings:
                 try:
                     spec = resolve_spec(task, preset, stopping, None, overrides, seed)
-                    checked_task(spec)  # what only the task and its search can refuse
+                    checked_task(spec).close()  # what only the task and its search refuse
                 except BadInput as exc:
                     raise bad(f"{prefix}{exc}") from None
                 valid = {key: spec.config[key] for key in sorted(overrides)}

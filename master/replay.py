@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,15 +74,18 @@ def replay(
     envs = sorted(logged) or [env if env is not None else task.environments[0]]
     if env is not None and env not in envs:
         envs.append(env)
-    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    if gui and not display:
-        raise BadInput("--gui needs a display (DISPLAY is not set); --gif FILE writes the frames")
+    # on Linux pybullet's window needs an X or Wayland display; elsewhere it opens its own
+    display = not sys.platform.startswith("linux") or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    )
     if gui is None:
         gui = gif is None and display and isinstance(task, SimulatedTask)
     task.visual = gif is not None or gui
     if gui:
         if not isinstance(task, SimulatedTask):
             raise BadInput(f"--gui: task {task.name} has nothing to show")
+        if not display:
+            raise BadInput("--gui needs a display (DISPLAY is not set); --gif FILE writes frames")
         task.gui = True
     pace = task.physics.control_dt if gui and isinstance(task, SimulatedTask) else 0.0
     every = frame_every or max(1, task.steps_per_env // 100)

@@ -110,6 +110,7 @@ def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path
     [
         (["--listen", "tcp/127.0.0.1:99999"], "cannot open a zenoh session: invalid port value"),
         (["--listen", "bogus:endpoint"], "Endpoints must be of the form"),
+        (["--listen", 'say"hi"'], '[#<config>]: say"hi"'),  # quoted, in Rust's debug form
         (["--zenoh-config", "{tmp}/none.json5"], "No such file or directory"),
     ],
 )

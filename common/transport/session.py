@@ -139,14 +139,17 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
 
 
 _RUST_PLACE = re.compile(r"\s+at \S+\.rs:\d+\.?")  # where in zenoh's Rust sources it arose
-_JSON5_MESSAGE = re.compile(r'Json5Err\(Message \{ msg: "(.*?)"')
+_DEBUG_MESSAGE = re.compile(r'Message \{ msg: "((?:[^"\\]|\\.)*)"')  # a Rust Debug string
 
 
 def zenoh_message(exc: BaseException) -> str:
     """A zenoh error as one line for a user: its message, without the Rust source locations
     and debug wrappers zenoh appends."""
-    text = " ".join(str(exc).split())
-    wrapped = _JSON5_MESSAGE.search(text)
+    text = str(exc)
+    wrapped = _DEBUG_MESSAGE.search(text)
     if wrapped:
-        text = wrapped.group(1)
-    return _RUST_PLACE.sub("", text).strip() or type(exc).__name__
+        try:  # the Debug form escapes quotes, backslashes and newlines as JSON does
+            text = json.loads(f'"{wrapped.group(1)}"')
+        except ValueError:
+            text = wrapped.group(1)
+    return " ".join(_RUST_PLACE.sub("", text).split()) or type(exc).__name__
