@@ -15,7 +15,14 @@ STOP_WITHIN = "within"  # stopped during an environment (after a step)
 STOP_BETWEEN = "between"  # stopped at an environment boundary
 
 
-STOPPING_NAMES = ("both", "within", "between", "none")  # the variants a run can be given
+#: each stopping variant's name and its (within, between) checks
+_VARIANTS = {
+    "both": (True, True),
+    "within": (True, False),
+    "between": (False, True),
+    "none": (False, False),
+}
+STOPPING_NAMES = tuple(_VARIANTS)  # the variants a run can be given
 
 
 @dataclass(frozen=True)
@@ -27,24 +34,13 @@ class Stopping:
 
     @classmethod
     def parse(cls, name: str) -> Stopping:
-        table = {
-            "both": cls(True, True),
-            "within": cls(True, False),
-            "between": cls(False, True),
-            "none": cls(False, False),
-        }
-        if name not in table:
+        if name not in _VARIANTS:
             raise ValueError(f"unknown stopping mode {name!r}")
-        return table[name]
+        return cls(*_VARIANTS[name])
 
     @property
     def name(self) -> str:
-        return {
-            (True, True): "both",
-            (True, False): "within",
-            (False, True): "between",
-            (False, False): "none",
-        }[(self.within, self.between)]
+        return next(n for n, checks in _VARIANTS.items() if checks == (self.within, self.between))
 
     @property
     def variant(self) -> str:

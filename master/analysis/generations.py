@@ -190,27 +190,19 @@ def fig7_results(
     """Every depth with at least one complete pair, and the runs left out: those too short to
     fit (a budget can end a run before its third generation) and those of depths without a
     complete pair. No complete pair at all is bad input."""
-    short = [
-        f"{label} ({len(t['generation'])} generations)"
-        for label, t in tables
-        if len(t["generation"]) < MIN_GENERATIONS
-    ]
-    other = [
-        f"{label} (stopping {t['stopping']})" for label, t in tables if t["stopping"] not in MODES
-    ]
-    by_depth = pair_runs(
-        [
-            (label, t)
-            for label, t in tables
-            if len(t["generation"]) >= MIN_GENERATIONS and t["stopping"] in MODES
-        ]
-    )
+    fitted, left_out = [], []
+    for label, t in tables:
+        if len(t["generation"]) < MIN_GENERATIONS:
+            left_out.append(f"{label} ({len(t['generation'])} generations)")
+        elif t["stopping"] not in MODES:
+            left_out.append(f"{label} (stopping {t['stopping']})")
+        else:
+            fitted.append((label, t))
+    by_depth = pair_runs(fitted)
     results = [depth_result(d, runs) for d, runs in by_depth.items() if runs.pairs]
-    orphans = (
-        short
-        + other
-        + [label for runs in by_depth.values() if not runs.pairs for label in runs.unpaired]
-    )
+    orphans = left_out + [
+        label for runs in by_depth.values() if not runs.pairs for label in runs.unpaired
+    ]
     if not results:
         raise BadInput(
             f"no seed has runs both with and without stopping of at least {MIN_GENERATIONS} "
