@@ -128,7 +128,7 @@ class MasterService:
         self._ack = encode("ack", keys.run_id, {})
         self._idle = encode("idle", keys.run_id, {})
         self._owns_session = session is None
-        # so is an endpoint that cannot be opened: a new run's directory is made only once
+        # an endpoint that cannot be opened fails before it too: a new run's directory is made once
         # the session is open, so that the same command, mended, can simply be run again
         self.session = open_session(config) if session is None else session
         if not resume:
