@@ -53,7 +53,7 @@ from typing import Any
 
 import zenoh
 from evo_iupg.common.core.config import flatten
-from evo_iupg.common.core.errors import BadInput, RunFailed
+from evo_iupg.common.core.errors import BadInput, RunFailed, one_line
 from evo_iupg.common.core.jobs import STOPPING_NAMES
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
@@ -641,8 +641,7 @@ def _run_one(
     except Exception as exc:  # a bug or a task that raises: this run fails, the campaign goes on
         if os.environ.get(DEBUG_ENV):
             traceback.print_exc()
-        message = " ".join(str(exc).split()) or "no message"
-        _failed(index, i, run_dir, f"internal error: {type(exc).__name__}: {message}")
+        _failed(index, i, run_dir, f"internal error: {one_line(exc)}")
     else:
         summary = read_json(run_dir / SUMMARY)
         try:  # the compact table the campaign report reads (no events)

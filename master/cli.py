@@ -6,15 +6,17 @@ Bad input: one line on stderr, exit code 2; no traceback.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from evo_iupg.common.core.config import parse_assignments
-from evo_iupg.common.core.errors import BadInput, RunFailed
+from evo_iupg.common.core.errors import BadInput, RunFailed, one_line
 
 try:  # typer < 0.20 depends on click; later releases vendor it
     from click.exceptions import ClickException as _CliError
@@ -99,10 +101,8 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     except Exception as exc:  # anything else is our bug: one line, the traceback on request
         if os.environ.get(DEBUG_ENV):
             raise
-        message = " ".join(str(exc).split()) or "no message"
         print(
-            f"{prog}: internal error: {type(exc).__name__}: {message} "
-            f"(set {DEBUG_ENV}=1 for the traceback)",
+            f"{prog}: internal error: {one_line(exc)} (set {DEBUG_ENV}=1 for the traceback)",
             file=sys.stderr,
         )
         return EXIT_INTERNAL
@@ -558,12 +558,24 @@ def check(
     from evo_iupg.master.run import build, resolve_spec
 
     spec = resolve_spec(task, preset, "none", None, parse_assignments(set_ or []), None)
-    problems = check_task(build(spec)[0])
+    built = build(spec)[0]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        problems = check_task(built)
+    # what the task's own checker advises (gymnasium's check_env): shown, not a failure
+    for note in dict.fromkeys(_plain(str(w.message)) for w in caught):
+        print(f"{task}: warning: {note}")
     for problem in problems:
         print(f"{task}: {problem}")
     if problems:
         raise typer.Exit(1)
     print(f"{task}: contract holds (hmax bounds, determinism, steps, genome encoding)")
+
+
+def _plain(message: str) -> str:
+    """A warning's text on one line, without terminal colours or a ``WARN:`` tag."""
+    text = " ".join(re.sub(r"\x1b\[[0-9;]*m", "", message).split())
+    return text.removeprefix("WARN: ")
 
 
 @app.command()

@@ -293,6 +293,7 @@ class ParetoShapingGA(Search):
                 attempt=result.attempt,
                 worker=result.worker,
                 reason="stale epoch",
+                steps_simulated=result.steps_simulated,  # counted: the log sums to the summary
             )
             if member.genome_id == result.genome_id:
                 self._make_stale(slot)

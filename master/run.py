@@ -10,9 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from evo_iupg.common.core.config import read_config_file, resolve
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, RunFailed, one_line
 from evo_iupg.common.core.evaluator import evaluate
-from evo_iupg.common.core.jobs import Stopping
+from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
 from evo_iupg.master.crowding import DeterministicCrowding
@@ -226,6 +226,7 @@ def run_serial(
         )
 
     progress = Progress(spec, enabled=show_progress)
+    failure = ""
     try:
         with progress, StopRequest() as stop:
             while not search.done:
@@ -234,7 +235,12 @@ def run_serial(
                 job = search.ask()
                 if job is None:
                     raise RuntimeError("serial run has no job to evaluate but is not done")
-                search.tell(evaluate(task, job, spec.seed, spec.stopping))
+                try:
+                    result = evaluate(task, job, spec.seed, spec.stopping)
+                except Exception as exc:  # the task's code raised, as a worker would report
+                    failure = _evaluation_failed(search, job, exc)
+                    break
+                search.tell(result)
                 rundir.log(search.drain_events())
                 progress.update(search)
                 if time.monotonic() >= next_checkpoint:
@@ -253,4 +259,18 @@ def run_serial(
         rundir.write_best(search.best())
         rundir.close()
         task.close()
+    if failure:
+        raise RunFailed(f"{failure} (checkpoint in {out})")
     return result
+
+
+def _evaluation_failed(search: Search, job: Job, exc: Exception) -> str:
+    """Log a failed evaluation as a worker's failure is logged and say why the run stops: in
+    one process an evaluation is deterministic, so a retry would fail alike. The job stays in
+    flight, so ``--resume`` (once the task is mended) evaluates it again."""
+    error = one_line(exc)
+    search.events.append(
+        {"type": "failure", "worker": "local", "job_id": job.job_id, "error": error}
+    )
+    search.stop_reason = "failed"
+    return f"the evaluation of genome {job.genome_id} failed, as job {job.job_id}: {error}"

@@ -3,7 +3,8 @@
 ``Corridor``: a cart on a line, pushed left or right; reward 1 per step while inside
 [-limit, limit], and the episode terminates on leaving it. From the reset position the policy
 that always pushes right leaves after exactly ``ceil((limit - start) / speed)`` steps.
-``NoSeed`` ignores the reset seed (not reproducible): the checkers must say so.
+``NoSeed`` ignores the reset seed (not reproducible): the checkers must say so. ``Breaks``
+breaks what its spaces declare, one way per keyword.
 """
 
 from __future__ import annotations
@@ -44,7 +45,40 @@ class NoSeed(Corridor):
         return obs, float(self._rng.random()), out, truncated, info
 
 
+class Breaks(Corridor):
+    """A corridor that breaks one promise of its declared spaces, as its keywords say: its
+    observations hold ``obs_values`` values (1 declared), its reward ``reward_values`` (0: a
+    scalar), or it raises in step ``raise_at`` (counted over the instance's life). ``action_shape``
+    declares a Box action of that shape instead (pushing right while the first value is > 0)."""
+
+    def __init__(self, obs_values=1, reward_values=0, raise_at=0, action_shape=None, **kw):
+        super().__init__(**kw)
+        self.obs_values, self.reward_values, self.raise_at = obs_values, reward_values, raise_at
+        self.action_shape = tuple(action_shape) if action_shape else None
+        if self.action_shape:
+            self.action_space = gym.spaces.Box(-1.0, 1.0, self.action_shape, dtype=np.float32)
+
+    def _obs(self, obs):
+        return np.full(self.obs_values, obs[0], dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed)
+        return self._obs(obs), info
+
+    def step(self, action):
+        if self.raise_at and self.steps_taken + 1 >= self.raise_at:
+            raise RuntimeError("physics exploded")
+        if self.action_shape:
+            assert np.shape(action) == self.action_shape, np.shape(action)
+            action = int(np.ravel(action)[0] > 0)
+        obs, reward, out, truncated, info = super().step(action)
+        if self.reward_values:
+            reward = np.full(self.reward_values, reward)
+        return self._obs(obs), reward, out, truncated, info
+
+
 gym.register(id="Corridor-v0", entry_point="gym_envs:Corridor")
+gym.register(id="Breaks-v0", entry_point="gym_envs:Breaks")
 gym.register(id="NoSeed-v0", entry_point="gym_envs:NoSeed")
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from cli_runner import evo, evo_all
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.evaluator import BrokenEpisode, evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.task import load_task_class
 
@@ -101,22 +101,24 @@ def test_terminating_episode_yields_the_lower_bound_without_stepping(tmp_path, m
                     policy="linear")  # fmt: skip
     # weights 0, bias +8: always push right, so the cart leaves [-1, 1] after 10 or 11 steps
     genome = np.array([0.0, 0.0, 0.0, 8.0])
-    contributions = list(task.episode(genome, 0, np.random.default_rng(0)))
     env = task._env(0).unwrapped
+    probed = env.steps_taken  # the one step the task takes when it is made
+    assert probed == 1
+    contributions = list(task.episode(genome, 0, np.random.default_rng(0)))
+    m = env.steps_taken - probed
     assert len(contributions) == 40
-    assert env.steps_taken in (10, 11)
+    assert m in (10, 11)
     # every step up to termination earns the reward; the rest of the horizon is the lower bound
-    assert contributions[: env.steps_taken] == [(1.0,)] * env.steps_taken
-    assert contributions[env.steps_taken :] == [(0.0,)] * (40 - env.steps_taken)
+    assert contributions[:m] == [(1.0,)] * m
+    assert contributions[m:] == [(0.0,)] * (40 - m)
     # against a front member at 0.9 the bound (m + 40 - j) / 40 of step j > m is dominated
     # from j = m + 5 on: the evaluator stops there, spending no environment step on the fill
-    m = env.steps_taken
     job = Job(0, 1, genome, 0, 0, (0,), (0,), bar=np.array([[0.9]]))
     result = evaluate(task, job, 0, Stopping(within=True, between=True))
     assert result.stopped is not None
     assert result.steps[0] == m + 5
     assert result.stopped.bound == [35 / 40]
-    assert env.steps_taken == 2 * m
+    assert env.steps_taken == probed + 2 * m
     task.close()
 
 
@@ -129,10 +131,79 @@ def test_upper_fill_after_reaching_the_goal(monkeypatch):
     task.close()
 
 
-def test_check_passes_the_contract_and_gymnasium_checker():
+def test_check_passes_the_contract_and_gymnasium_checker_and_shows_its_warnings():
     res = evo("check", "gym", *CARTPOLE)
     assert res.returncode == 0, res.stderr
     assert "contract holds" in res.stdout
+    # gymnasium's advice is shown, plain, and does not fail the check
+    assert "gym: warning: A Box observation space minimum value is -infinity" in res.stdout
+
+
+BREAKS = ["--set", "env_id=gym_envs:Breaks-v0", "--set", "reward_bounds=0,1"]
+
+
+@pytest.mark.parametrize(
+    ("keywords", "sets", "needle"),
+    [
+        ({"obs_values": 3}, [], "holds 3 values, its observation space declares 1"),
+        ({"reward_values": 2}, [], "reward has 2 values, reward_bounds gives 1 objectives"),
+        ({}, ["reward_bounds=0,1,0,1"], "reward has 1 values, reward_bounds gives 2 objectives"),
+        ({"raise_at": 1}, [], "raises on its first reset and step: RuntimeError: physics explod"),
+    ],
+    ids=["observation", "vector-reward", "scalar-reward", "raises"],
+)
+def test_an_environment_breaking_what_it_declares_exits_2_before_the_run(
+    tmp_path, keywords, sets, needle
+):
+    args = [*BREAKS, "--set", f"env_kwargs=[{json.dumps(keywords)}]"]
+    args += [x for s in sets for x in ("--set", s)]
+    res = evo("run", "gym", "--preset", "tiny", "--workers", "0", *args,
+              "--out", str(tmp_path / "out"), cwd=HERE)  # fmt: skip
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert "gym_envs:Breaks-v0 (instance 0)" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_observation_breaking_its_space_mid_run_stops_the_evaluation_naming_it():
+    task = gym_task(env_id="gym_envs:Breaks-v0", reward_bounds=[0.0, 1.0], steps_per_env=5)
+    with pytest.raises(BrokenEpisode, match=r"shape \(2,\) holds 2 values, .* declares 1"):
+        task.spaces.encode(np.zeros(2))
+    with pytest.raises(BrokenEpisode, match="NaN"):
+        task.spaces.encode(np.array([np.nan]))
+    with pytest.raises(BrokenEpisode, match="reward has 3 values"):
+        task.normalise(np.ones(3))
+    task.close()
+
+
+def test_a_box_action_of_several_dimensions_reaches_the_environment_in_its_shape():
+    task = gym_task(env_id="gym_envs:Breaks-v0", reward_bounds=[0.0, 1.0], steps_per_env=5,
+                    env_kwargs='[{"action_shape": [2, 2]}]', policy="linear")  # fmt: skip
+    assert task.spaces.act_size == 4
+    genome = task.random_genome(np.random.default_rng(0))
+    # the environment asserts the shape of every action it is given
+    assert len(list(task.episode(genome, 0, np.random.default_rng(0)))) == 5
+    task.close()
+
+
+def test_a_serial_run_whose_environment_raises_fails_in_one_line_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    args = ["run", "gym", "--preset", "tiny", "--workers", "0", "--quiet", *BREAKS,
+            "--set", 'env_kwargs=[{"raise_at": 30}]']  # fmt: skip
+    res = evo(*args, "--out", str(out), cwd=HERE)
+    assert res.returncode == 1, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "the evaluation of genome 0 failed, as job 0: RuntimeError: physics exploded" in lines[0]
+    assert f"(checkpoint in {out})" in lines[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "failed" and summary["evaluations"] == 0
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert [e["job_id"] for e in events if e["type"] == "failure"] == [0]
+    # the checkpoint holds the job: a resume evaluates it again (and, unmended, fails alike)
+    again = evo("run", "--resume", str(out), "--workers", "0", "--quiet", cwd=HERE)
+    assert again.returncode == 1 and "as job 1: RuntimeError" in again.stderr, again.stderr
 
 
 def test_check_reports_an_environment_that_ignores_its_seed():
@@ -187,6 +258,11 @@ def test_make_keyword_tables_are_the_environments():
         (["env_id=CartPole-v1", "reward_bounds=0,1", "env_seeds=1,2", "env_kwargs=[{}]"], "same"),
         (["env_id=CartPole-v1", "reward_bounds=0,1", "env_kwargs={}"], "env_kwargs"),
         (["env_id=CarRacing-v3", "reward_bounds=0,1"], "CarRacing"),
+        (["env_id=CartPole-v1", "reward_bounds=0,1", "thresholds=0.5,0.5"], "give 1 value ("),
+        (
+            ["env_id=mo-mountaincarcontinuous-v0", 'env_kwargs=[{"goal_velocity": 0}, {"no": 1}]'],
+            "config key 'env_kwargs' (instance 1): ",
+        ),
     ],
 )
 def test_bad_gym_config_exits_2_with_one_line(tmp_path, sets, needle):

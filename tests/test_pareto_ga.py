@@ -89,6 +89,13 @@ def test_results_of_an_earlier_epoch_are_discarded():
             discarded_seen = True
     assert ga.epoch >= 1
     assert discarded_seen and ga.counters.discarded_results >= 1
+    # their steps were simulated and are counted: the log says so, so it sums to the counter
+    events = ga.drain_events()
+    logged = sum(sum(e["steps"].values()) for e in events if e["type"] == "evaluation")
+    dropped = [e for e in events if e["type"] == "dropped_result"]
+    assert len(dropped) == ga.counters.discarded_results
+    logged += sum(e["steps_simulated"] for e in dropped)
+    assert logged == ga.counters.steps_simulated
     # a discarded result never enters the front
     for m in ga.front_members():
         assert m.epoch == ga.epoch

@@ -34,6 +34,27 @@ class TooShort(SyntheticTask):
         yield (0.5, 0.5)
 
 
+class TooFewValues(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        for _ in range(self.steps_per_env):
+            yield (0.5,)
+
+
+class TooManyValues(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        for _ in range(self.steps_per_env):
+            yield (0.5, 0.5, 0.5)  # the third would be dropped without a word
+
+
+class NondeterministicEveryTime(SyntheticTask):
+    calls = 0
+
+    def episode(self, genome, env_id, rng):
+        NondeterministicEveryTime.calls += 1
+        for _ in range(self.steps_per_env):
+            yield (0.5, 0.01 * NondeterministicEveryTime.calls)
+
+
 class TooLong(SyntheticTask):
     def episode(self, genome, env_id, rng):
         while True:  # a broken task that never ends: the evaluator must refuse step t + 1
@@ -47,6 +68,10 @@ class TooLong(SyntheticTask):
         (Nondeterministic, "other values"),
         (TooShort, "yielded 1 steps"),
         (TooLong, "more than steps_per_env = 4 steps"),
+        (TooFewValues, "yielded 1 values for 2 objectives"),
+        (TooManyValues, "yielded 3 values for 2 objectives"),
+        # not blamed on the genome encoding as well
+        (NondeterministicEveryTime, "other values"),
     ],
 )
 def test_the_checker_finds_broken_tasks_and_only_their_breach(cls, needle):

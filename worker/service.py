@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, one_line
 from evo_iupg.common.core.evaluator import StepHook, evaluate
 from evo_iupg.common.core.jobs import Job, Result, Stopping
 from evo_iupg.common.core.task import Task, load_task_class
@@ -351,7 +351,7 @@ class Worker:
                 on_step=self._heartbeat(job),
             )
         except Exception as exc:  # the task's code raised: the master decides what follows
-            error = f"{type(exc).__name__}: {' '.join(str(exc).split()) or 'no message'}"
+            error = one_line(exc)
             log.error("job %d (genome %d) failed: %s", job.job_id, job.genome_id, error)
             self.stats.failed_jobs += 1
             self._report_failure(job, error)

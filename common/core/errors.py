@@ -11,3 +11,9 @@ class BadInput(ValueError):
 class RunFailed(RuntimeError):
     """A run that cannot go on: no worker can run its task, or a job fails on every attempt.
     The checkpoint and summary are written; the message is the whole report (exit code 1)."""
+
+
+def one_line(exc: BaseException) -> str:
+    """``Type: message`` of an exception on one line: how a task's failure is reported, by a
+    worker to its master and by the serial driver."""
+    return f"{type(exc).__name__}: {' '.join(str(exc).split()) or 'no message'}"

@@ -61,7 +61,9 @@ StepHook = Callable[[int, Sequence[float]], None]
 
 
 class BrokenEpisode(RuntimeError):
-    """A task's episode yielded more or fewer than ``steps_per_env`` steps (a broken task)."""
+    """A task's episode broke the contract: it yielded more or fewer than ``steps_per_env``
+    steps or another number of values than the task has objectives, or (the gym task) its
+    environment returned what its declared spaces do not allow."""
 
 
 class _Bar:
@@ -236,6 +238,11 @@ def evaluate(
                     raise BrokenEpisode(
                         f"task {task.name}: episode in environment {env} yielded more than "
                         f"steps_per_env = {t} steps"
+                    )
+                if done == 1 and len(h) != n_obj:  # more would be dropped, fewer miscounted
+                    raise BrokenEpisode(
+                        f"task {task.name}: a step in environment {env} yielded {len(h)} "
+                        f"values for {n_obj} objectives"
                     )
                 for k in range(n_obj):
                     sums[k] += h[k]

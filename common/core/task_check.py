@@ -85,6 +85,8 @@ def _check_episode(
         problems.append(f"env {env}: the same genome and generator gave other values")
     if not _same(extra, extra_again):
         problems.append(f"env {env}: the same genome gave other episode extras")
+    if problems:  # a nondeterministic episode would fail the encoding check too, wrongly
+        return problems
     twice, _ = run_one(task, task.decode_genome(task.encode_genome(genome)), env, seed, g)
     if twice != first:
         problems.append("a genome does not survive encode_genome/decode_genome")

@@ -30,14 +30,16 @@ import contextlib
 import importlib
 import os
 import sys
-from collections.abc import Mapping
+import warnings
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from evo_iupg.common.core.bound import Objective
 from evo_iupg.common.core.config import Field, one_of
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, one_line
+from evo_iupg.common.core.evaluator import BrokenEpisode
 from evo_iupg.common.core.genome import BoxSpace, GeneBlock
 from evo_iupg.common.core.task import Episode, Task
 from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
@@ -113,8 +115,11 @@ def reward_bounds(
 
 @dataclass(frozen=True)
 class Spaces:
-    """What a policy needs to know of an environment's observation and action spaces."""
+    """What a policy needs to know of an environment's observation and action spaces. An
+    observation or action that breaks what the spaces declare raises :class:`BrokenEpisode`
+    naming the environment: broadcasting it instead would give a run that looks right."""
 
+    env_id: str
     obs_size: int
     obs_discrete: int  # > 0: Discrete(n) observations, one-hot coded
     obs_lo: np.ndarray
@@ -124,6 +129,7 @@ class Spaces:
     act_lo: np.ndarray
     act_hi: np.ndarray
     act_dtype: Any
+    act_shape: tuple[int, ...]
 
     @classmethod
     def of(cls, gym: Any, env: Any, env_id: str) -> Spaces:
@@ -140,23 +146,36 @@ class Spaces:
             raise BadInput(f"{env_id}: observation space {obs} is not supported (Box, Discrete)")
         if isinstance(act, discrete):
             n = int(act.n)
-            act_fields = (n, True, np.zeros(n), np.ones(n), np.int64)
+            act_fields = (n, True, np.zeros(n), np.ones(n), np.int64, ())
         elif isinstance(act, box):
             lo, hi = act.low.astype(np.float64).ravel(), act.high.astype(np.float64).ravel()
             finite = np.isfinite(lo) & np.isfinite(hi)
             lo, hi = np.where(finite, lo, -1.0), np.where(finite, hi, 1.0)
-            act_fields = (lo.size, False, lo, hi, act.dtype)
+            act_fields = (lo.size, False, lo, hi, act.dtype, tuple(act.shape))
         else:
             raise BadInput(f"{env_id}: action space {act} is not supported (Box, Discrete)")
-        return cls(*obs_fields, *act_fields)
+        return cls(env_id, *obs_fields, *act_fields)
 
     def encode(self, observation: Any) -> np.ndarray:
         """Observation -> policy input: one-hot, or finite dims in [-1, 1] and tanh for the rest."""
         if self.obs_discrete:
             x = np.zeros(self.obs_discrete)
-            x[int(observation)] = 1.0
+            index = int(observation)
+            if not 0 <= index < self.obs_discrete:
+                raise BrokenEpisode(
+                    f"{self.env_id}: observation {index} is outside its Discrete"
+                    f"({self.obs_discrete}) observation space"
+                )
+            x[index] = 1.0
             return x
         x = np.asarray(observation, dtype=np.float64).ravel()
+        if x.size != self.obs_size:
+            raise BrokenEpisode(
+                f"{self.env_id}: an observation of shape {np.shape(observation)} holds "
+                f"{x.size} values, its observation space declares {self.obs_size}"
+            )
+        if np.isnan(x).any():
+            raise BrokenEpisode(f"{self.env_id}: an observation holds NaN")
         finite = np.isfinite(self.obs_lo) & np.isfinite(self.obs_hi)
         span = np.where(finite, self.obs_hi - self.obs_lo, 1.0)
         scaled = 2.0 * (x - np.where(finite, self.obs_lo, 0.0)) / span - 1.0
@@ -166,9 +185,8 @@ class Spaces:
         """Policy outputs in [0, 1] -> an action of the environment."""
         if self.act_discrete:
             return int(np.argmax(out[: self.act_size]))
-        return (self.act_lo + out[: self.act_size] * (self.act_hi - self.act_lo)).astype(
-            self.act_dtype
-        )
+        action = self.act_lo + out[: self.act_size] * (self.act_hi - self.act_lo)
+        return action.astype(self.act_dtype).reshape(self.act_shape)
 
 
 class LinearPolicy:
@@ -240,15 +258,15 @@ class GymTask(Task):
         self._rendered: Any = None  # the environment last simulated: the one frames show
         probe = self._env(0)
         self.spaces = Spaces.of(self._gym, probe, self.env_id)
+        self._reward_space = getattr(probe.unwrapped, "reward_space", None)
         self._lo, self._hi = reward_bounds(
-            getattr(probe.unwrapped, "reward_space", None),
-            list(config["reward_bounds"]),
-            self.env_id,
+            self._reward_space, list(config["reward_bounds"]), self.env_id
         )
         k = self._lo.size
         given = [float(x) for x in config["thresholds"]]
         if len(given) not in (1, k):
-            raise BadInput(f"config key 'thresholds': give 1 or {k} values ({self.env_id})")
+            counts = "1 value" if k == 1 else f"1 or {k} values"
+            raise BadInput(f"config key 'thresholds': give {counts} ({self.env_id})")
         self._thresholds = given * k if len(given) == 1 else given
         self._fill = 0.0 if config["after_termination"] == "lower" else 1.0
         s = self.spaces
@@ -267,6 +285,33 @@ class GymTask(Task):
                 ]
             )
         self._sensors = sensors
+        for env_id in self._distinct():
+            self._probe(env_id)
+
+    def _distinct(self) -> list[int]:
+        """One instance per distinct ``gymnasium.make`` keyword table (the first of each)."""
+        first: dict[str, int] = {}
+        for i, (kwargs, _) in enumerate(self._instances):
+            first.setdefault(repr(sorted(kwargs.items())), i)
+        return list(first.values())
+
+    def _probe(self, env_id: int) -> None:
+        """Make, reset and step the instance once before the run: an environment that cannot
+        be made with its keywords, that raises, or whose observations or rewards break what
+        it declares fails here, in one line, rather than after the run has started."""
+        env = self._env(env_id)
+        where = f"{self.env_id} (instance {env_id})"
+        try:
+            observation, _ = env.reset(seed=self._instances[env_id][1])
+            self.spaces.encode(observation)
+            action = self.spaces.decode(np.full(self.spaces.act_size, 0.5))
+            observation, reward, *_ = env.step(action)
+            self.spaces.encode(observation)
+            self.normalise(reward)
+        except BrokenEpisode as exc:
+            raise BadInput(f"{where}: {str(exc).split(': ', 1)[-1]}") from None
+        except Exception as exc:  # the environment's own code
+            raise BadInput(f"{where} raises on its first reset and step: {one_line(exc)}") from None
 
     # ---------------------------------------------------------------- declarations
     @property
@@ -293,7 +338,12 @@ class GymTask(Task):
                 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
                 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
                 extra = {"render_mode": "rgb_array"}
-            env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, **extra)
+            try:
+                env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, **extra)
+            except BadInput as exc:
+                if not kwargs:
+                    raise
+                raise BadInput(f"config key 'env_kwargs' (instance {env_id}): {exc}") from None
             self._envs[env_id] = env
         return env
 
@@ -305,6 +355,12 @@ class GymTask(Task):
     def normalise(self, reward: Any) -> tuple[float, ...]:
         """Reward (scalar or vector) -> per-objective contributions in [0, 1]."""
         r = np.asarray(reward, dtype=np.float64).ravel()
+        if r.size != self._lo.size:
+            source = "its reward_space" if self._reward_space is not None else "reward_bounds"
+            raise BrokenEpisode(
+                f"{self.env_id}: a step's reward has {r.size} values, {source} gives "
+                f"{self._lo.size} objectives"
+            )
         # a NaN reward (a broken environment) counts as the lower bound, never above Hmax
         h = np.nan_to_num(np.clip((r - self._lo) / (self._hi - self._lo), 0.0, 1.0), nan=0.0)
         return tuple(float(x) for x in h)
@@ -344,12 +400,10 @@ class GymTask(Task):
         from gymnasium.utils.env_checker import check_env
 
         problems = []
-        distinct: dict[str, int] = {}
-        for i, (kwargs, _) in enumerate(self._instances):
-            distinct.setdefault(repr(sorted(kwargs.items())), i)
-        for env_id in distinct.values():
+        for env_id in self._distinct():
             try:
-                check_env(self._env(env_id).unwrapped, skip_render_check=True)
+                with _gymnasium_warnings(self._gym, vector_reward=self._lo.size > 1):
+                    check_env(self._env(env_id).unwrapped, skip_render_check=True)
             except Exception as exc:  # the checker raises assertion and other errors
                 problems.append(f"gymnasium check_env on instance {env_id}: {exc}")
         return problems
@@ -359,6 +413,21 @@ class GymTask(Task):
             env.close()
         self._envs.clear()
         self._rendered = None
+
+
+@contextlib.contextmanager
+def _gymnasium_warnings(gym: Any, vector_reward: bool) -> Iterator[None]:
+    """Let gymnasium's warnings through (runs silence them), but not its advice that a reward
+    be a scalar where the task takes a vector reward on purpose."""
+    level = gym.logger.min_level
+    gym.logger.min_level = gym.logger.WARN
+    try:
+        with warnings.catch_warnings():
+            if vector_reward:
+                warnings.filterwarnings("ignore", message=r".*reward returned by `step\(\)` must")
+            yield
+    finally:
+        gym.logger.min_level = level
 
 
 def instances(config: Mapping[str, Any]) -> list[tuple[dict[str, Any], int]]:
