@@ -55,6 +55,12 @@ class NondeterministicEveryTime(SyntheticTask):
             yield (0.5, 0.01 * NondeterministicEveryTime.calls)
 
 
+class Raises(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        yield (0.5, 0.5)
+        raise FloatingPointError("the simulation diverged")
+
+
 class TooLong(SyntheticTask):
     def episode(self, genome, env_id, rng):
         while True:  # a broken task that never ends: the evaluator must refuse step t + 1
@@ -70,6 +76,7 @@ class TooLong(SyntheticTask):
         (TooLong, "more than steps_per_env = 4 steps"),
         (TooFewValues, "yielded 1 values for 2 objectives"),
         (TooManyValues, "yielded 3 values for 2 objectives"),
+        (Raises, "an episode raised FloatingPointError: the simulation diverged"),
         # not blamed on the genome encoding as well
         (NondeterministicEveryTime, "other values"),
     ],

@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 import numpy as np
+from evo_iupg.common.core.errors import one_line
 from evo_iupg.common.core.evaluator import BrokenEpisode, evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
@@ -47,7 +48,10 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
             if child is genome:
                 problems.append("mutate must return a new genome, not modify its argument")
             for env in picks:
-                problems += _check_episode(task, genome, env, seed, g, rng, envs, hmax, k)
+                try:
+                    problems += _check_episode(task, genome, env, seed, g, rng, envs, hmax, k)
+                except Exception as exc:  # the task's own code: a problem to name, not a crash
+                    problems.append(f"env {env}: an episode raised {one_line(exc)}")
         problems += task.own_checks()
     finally:
         task.close()
