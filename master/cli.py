@@ -9,7 +9,6 @@ import os
 import re
 import signal
 import sys
-import threading
 import warnings
 from pathlib import Path
 from typing import Annotated, Any
@@ -31,10 +30,16 @@ DEBUG_ENV = "EVO_DEBUG"  # set to 1 for tracebacks instead of one-line errors
 
 
 def _sigterm_interrupts() -> None:
-    """SIGTERM (docker stop, the end of a batch job, systemd) stops a master as Ctrl-C does:
-    checkpoint, summary and best genome written, and the run resumes with --resume."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, signal.default_int_handler)
+    from evo_iupg.master.run import StopRequest
+
+    StopRequest.interrupt_on_sigterm()
+
+
+def _interrupted() -> int:
+    """130 after Ctrl-C, 143 after SIGTERM: 128 + the signal, as a shell would report it."""
+    run = sys.modules.get("evo_iupg.master.run")
+    received = getattr(getattr(run, "StopRequest", None), "received", None)
+    return 128 + signal.SIGTERM if received == signal.SIGTERM else EXIT_INTERRUPTED
 
 
 def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
@@ -88,10 +93,10 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         return exc.exit_code
     except typer.Abort:
         print(f"{prog}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
     except KeyboardInterrupt:
         print(f"{prog}: interrupted (summary written)", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
     except OSError as exc:  # a path the user gave that the checks where it entered missed
         if os.environ.get(DEBUG_ENV):
             raise
@@ -109,6 +114,7 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     if isinstance(code, int) and not isinstance(code, bool):
         if code == EXIT_INTERRUPTED:
             print(f"{prog}: interrupted (checkpoint and summary written)", file=sys.stderr)
+            return _interrupted()
         return code
     return 0
 

@@ -91,6 +91,10 @@ class StopRequest:
     middle of a tell. Outside the main thread, where signals cannot be caught, it does
     nothing."""
 
+    #: the signal that last asked this process to stop, if any (the command's exit code is
+    #: 128 + it, as a shell reports a process the signal ended)
+    received: int | None = None
+
     def __init__(self) -> None:
         self.requested = False
         self._previous: dict[int, Any] = {}
@@ -108,6 +112,20 @@ class StopRequest:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.requested = True
+        StopRequest.received = signum
+
+    @staticmethod
+    def interrupt_on_sigterm() -> None:
+        """Outside a run's loop, SIGTERM (docker stop, the end of a batch job, systemd) stops
+        the command as Ctrl-C does: checkpoint, summary and best genome written, and the run
+        resumes with --resume."""
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)
+
+
+def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
+    StopRequest.received = signum
+    raise KeyboardInterrupt
 
 
 def build(spec: RunSpec) -> tuple[Task, Search]:

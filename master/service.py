@@ -130,7 +130,11 @@ class MasterService:
         self._owns_session = session is None
         # an endpoint that cannot be opened fails before it too: a new run's directory is made once
         # the session is open, so that the same command, mended, can simply be run again
-        self.session = open_session(config) if session is None else session
+        try:
+            self.session = open_session(config) if session is None else session
+        except BaseException:
+            self.task.close()  # a campaign goes on to its next run in this process
+            raise
         if not resume:
             try:
                 self.rundir = RunDir(self.out, resume=resume)

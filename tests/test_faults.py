@@ -189,7 +189,7 @@ def test_ctrl_c_or_sigterm_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, err.decode()[-2000:]
+    assert proc.returncode == 128 + signum, err.decode()[-2000:]  # 130 or 143, as a shell says
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"] == "interrupted" and summary["evaluations"] >= 8
     assert (out / "checkpoint.pkl").exists() and (out / "best.json").exists()
