@@ -133,7 +133,7 @@ class MasterService:
         try:
             self.session = open_session(config) if session is None else session
         except BaseException:
-            self.task.close()  # a campaign goes on to its next run in this process
+            self.task.close()  # it may hold simulator clients and environments
             raise
         if not resume:
             try:
