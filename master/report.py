@@ -484,8 +484,11 @@ def _title(run: RunData) -> str:
 
 def _save(fig: Any, out_dir: Path, stem: str) -> list[Path]:
     paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.svg"]
-    for path in paths:
-        fig.savefig(path, dpi=120)
+    fig.savefig(paths[0], dpi=120)
+    # the layout the first drawing worked out serves the second: laying out again is a third
+    # of a report's time
+    fig.set_layout_engine("none")
+    fig.savefig(paths[1], dpi=120)
     return paths
 
 
