@@ -406,7 +406,9 @@ class Soak:
                     if now >= next_worker_kill:
                         self.kill_a_worker()
                         next_worker_kill += o.worker_kill_s
-                    if now >= next_master_kill and not self._recovering():
+                    # a master killed before its first checkpoint has nothing to resume from
+                    resumable = (self.run_dir / CHECKPOINT).exists()
+                    if now >= next_master_kill and resumable and not self._recovering():
                         self.restart_master()
                         next_master_kill += o.master_kill_s
                         last_progress = self.now()

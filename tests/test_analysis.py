@@ -683,13 +683,13 @@ def test_one_figure_per_depth_and_depth_7_by_default(tmp_path):
 # ------------------------------------------- cost files and campaigns of real tiny runs
 # 140 evaluations: seed 1 conquers all 12 environments by its 138th, seed 6 four by its 52nd
 # (one budget for all: the report groups runs by their config)
-ROBOT_SEEDS = (1, 6)
+ROBOT_SEEDS = (11, 3)  # 11 conquers all 12 environments by 73 evaluations, 3 six
 ROBOT_RUNS = [(seed, mode) for seed in ROBOT_SEEDS for mode in ("none", "both")]
 
 
 @pytest.fixture(scope="module")
 def robot_runs(tmp_path_factory):
-    """Real quadruped runs: tiny preset, seeds 1 and 6, without and with stopping; each with
+    """Real quadruped runs: tiny preset, seeds 11 and 3, without and with stopping; each with
     the cost.json write_cost_table makes."""
     root = tmp_path_factory.mktemp("robots")
     dirs = {(seed, mode): root / f"q-s{seed}-{mode}" for seed, mode in ROBOT_RUNS}
@@ -746,25 +746,28 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
             for n in envs["training_set_size"]
         ]
         events[key] = envs
-    assert read(robot_runs[(1, "none")] / COST_FILE)["success"] is True
-    assert len(read(robot_runs[(6, "both")] / COST_FILE)["conquered"]["k"]) >= 4
+    assert read(robot_runs[(11, "none")] / COST_FILE)["success"] is True
+    assert len(read(robot_runs[(3, "both")] / COST_FILE)["conquered"]["k"]) >= 4
     # the counterfactual of the run without stopping is what the run with stopping evaluated
     for seed in ROBOT_SEEDS:
         none, both = events[(seed, "none")], events[(seed, "both")]
         assert none["envs_by_variant"] == both["envs_by_variant"]
         assert none["envs_by_variant"]["ws1bs1"] == both["envs_started"]
-    assert events[(1, "both")]["envs_started"] != events[(1, "none")]["envs_started"]
+    # and stopping cut something (within; between cuts none here: envs_started's own test,
+    # tests/test_report.py, counts a genome cut between environments)
+    steps = {k: read(d / "summary.json")["steps_simulated"] for k, d in robot_runs.items()}
+    assert steps[(11, "both")] < steps[(11, "none")] and steps[(3, "both")] < steps[(3, "none")]
 
 
 def test_a_summary_without_objective_names_gets_them_from_its_task(robot_runs, tmp_path):
     old = tmp_path / "old"
-    shutil.copytree(robot_runs[(6, "both")], old)
+    shutil.copytree(robot_runs[(3, "both")], old)
     summary = read(old / "summary.json")
     del summary["objective_names"]
     (old / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
     table = run_cost_table(old)
     assert table["objective_names"] == ["left_shoulder", "right_shoulder", "midpoint"]
-    assert table["front_best"] == read(robot_runs[(6, "both")] / COST_FILE)["front_best"]
+    assert table["front_best"] == read(robot_runs[(3, "both")] / COST_FILE)["front_best"]
 
 
 def test_a_symreg_runs_cost_file_is_its_fig7_table(tiny_pairs):
@@ -852,19 +855,19 @@ def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_rep
     assert [row.split(" ")[1] for row in rows] == list(VARIANTS)
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
-        assert cells[1] == "2" and cells[2].startswith("k = 4 (2 runs): ")
+        assert cells[1] == "2" and cells[2].startswith("k = 6 (2 runs): ")
         assert " k^2 " in cells[5] and 0.0 <= float(cells[6]) <= 1.0
         assert cells[9] in CALLS.values()
     assert [line.split(" ")[1] for line in cpu.splitlines() if line.startswith("| ws")] == [
         "ws0bs0", "ws1bs1",
     ]  # fmt: skip
-    assert "| runs that conquered k | 2 | 2 | 2 | 2 | 1 |" in text
-    assert "the curves end at k = 4: fewer than 2 runs conquered more" in text
+    assert "| runs that conquered k | 2 | 2 | 2 | 2 | 2 | 2 | 1 | 1 | 1 | 1 | 1 | 1 |" in text
+    assert "the curves end at k = 6: fewer than 2 runs conquered more" in text
     points = text[text.index("Mean cumulative steps") : text.index("Table II, cumulative CPU")]
     tables = [read(full / "runs" / f"quadruped-tiny-s{s}-both" / COST_FILE) for s in ROBOT_SEEDS]
     for v in VARIANTS:  # Fig. 5's points: the mean over the runs that conquered k
         curves = [t["conquered"]["steps"][v] for t in tables]
-        means = [np.mean([c[k] for c in curves if len(c) > k]) for k in range(4)]
+        means = [np.mean([c[k] for c in curves if len(c) > k]) for k in range(6)]
         assert f"| {v} | " + " | ".join(map(sci, means)) + " |" in points
     assert "- quadruped: a2 is " in text
     assert "steps and Fig. 6: one run per seed (2 of 4 runs" in text
@@ -932,7 +935,7 @@ def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tm
 def test_a_campaign_of_symreg_and_robot_runs_gets_fig7_beside_table2(
     robot_runs, tiny_pairs, tmp_path
 ):
-    root = make_campaign(tmp_path / "c", {(1, "both"): robot_runs[(1, "both")]}, pending=0)
+    root = make_campaign(tmp_path / "c", {(11, "both"): robot_runs[(11, "both")]}, pending=0)
     index = read(root / "campaign.json")
     for d in tiny_pairs[1]:
         shutil.copytree(d, root / "runs" / d.name)
@@ -952,9 +955,9 @@ def test_a_campaign_of_symreg_and_robot_runs_gets_fig7_beside_table2(
     "case", ["not json", "no runs", "entry", "run dir missing", "none done", "foreign cost"]
 )
 def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
-    root = make_campaign(tmp_path / "c", {(1, "none"): robot_runs[(1, "none")]})
+    root = make_campaign(tmp_path / "c", {(11, "none"): robot_runs[(11, "none")]})
     index = read(root / "campaign.json")
-    run_dir = root / "runs" / "quadruped-tiny-s1-none"
+    run_dir = root / "runs" / "quadruped-tiny-s11-none"
     if case == "not json":
         (root / "campaign.json").write_text('{"runs": [', encoding="utf-8")
     elif case == "no runs":
@@ -968,14 +971,14 @@ def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
         index["runs"][0]["status"] = "running"
         (root / "campaign.json").write_text(json.dumps(index))
     elif case == "foreign cost":
-        shutil.copy(robot_runs[(6, "none")] / COST_FILE, run_dir / COST_FILE)
+        shutil.copy(robot_runs[(3, "none")] / COST_FILE, run_dir / COST_FILE)
         (run_dir / "events.jsonl").unlink()
     needle = {
         "not json": "campaign.json: unreadable (JSONDecodeError",
         "no runs": "campaign.json: not a campaign index (no runs list)",
         "entry": "campaign.json: run 1 is not an object with a name and a dir",
-        "run dir missing": "quadruped-tiny-s1-none: run directory missing (run "
-        "quadruped-tiny-s1-none is done in",
+        "run dir missing": "quadruped-tiny-s11-none: run directory missing (run "
+        "quadruped-tiny-s11-none is done in",
         "none done": "campaign.json: no run is done yet (pending 1, running 1)",
         "foreign cost": "cost.json: its front_history_sha256 is not summary.json's",
     }[case]

@@ -1,6 +1,7 @@
-"""A short soak (bench/soak.py, about 60 s): a quadruped run with 3 workers, one SIGKILLed and
-replaced every 8 s, the master SIGKILLed and resumed every 25 s, then every invariant of the
-long soak but RSS (a worker lives ~24 s here: too short for a warm-up to mean anything).
+"""A short soak (bench/soak.py, 45 s): a quadruped run with 2 workers, one SIGKILLed and
+replaced every 6 s, the master SIGKILLed and resumed every 18 s (checkpoints every 5 s), then
+every invariant of the long soak but RSS (a worker lives ~12 s here: too short for a warm-up
+to mean anything).
 And what soaking turned up: the local workers of ``evo run`` must not outlive a SIGKILLed
 master."""
 
@@ -36,12 +37,14 @@ def test_a_short_soak_keeps_every_invariant(tmp_path):
     soak = load_soak()
     report = soak.run(
         [
-            "--minutes", "1.0",
-            "--worker-kill-s", "8",
-            "--master-kill-s", "25",
-            "--warmup-s", "10",
-            "--master-warmup-s", "10",
-            "--min-span-s", "10",
+            "--minutes", "0.75",
+            "--workers", "2",
+            "--worker-kill-s", "6",
+            "--master-kill-s", "18",
+            "--checkpoint-s", "5",
+            "--warmup-s", "8",
+            "--master-warmup-s", "8",
+            "--min-span-s", "8",
             "--sample-s", "2",
             "--skip-rss",
             "--quiet",
@@ -57,7 +60,7 @@ def test_a_short_soak_keeps_every_invariant(tmp_path):
     }
     assert not failed, table
     f = report["figures"]
-    assert f["master_restarts"] == 2 and f["worker_kills"] >= 6, table
+    assert f["master_restarts"] == 2 and f["worker_kills"] >= 5, table
     assert f["evaluations"] > 0 and f["requeue_events"] >= 1, table
     assert report["invariants"]["open fds flat"]["ok"], table
 

@@ -402,7 +402,7 @@ class GymTask(Task):
         problems = []
         for env_id in self._distinct():
             try:
-                with _gymnasium_warnings(self._gym, vector_reward=self._lo.size > 1):
+                with _gymnasium_warnings(self._gym, vector_reward=self._reward_space is not None):
                     check_env(self._env(env_id).unwrapped, skip_render_check=True)
             except Exception as exc:  # the checker raises assertion and other errors
                 problems.append(f"gymnasium check_env on instance {env_id}: {exc}")
