@@ -27,8 +27,10 @@ from synthetic import TraceTask
 TASKS = [
     ("symreg", {}),
     ("quadruped", {}),
-    ("arm", {"objectives": "111"}),
+    # its tiny evaluations are the slowest: 30 already grow 6 environments
+    ("arm", {"objectives": "111", "budget.evaluations": 30}),
 ]
+SEEDS = {"arm": 1}  # a seed whose 30 evaluations stop some, under both dominance rules
 ALL = (*ORDER_NAMES, "hindsight", "floor")
 
 
@@ -40,13 +42,12 @@ def run(tmp_path, task, sets, stopping, name, seed=3):
 
 @pytest.mark.parametrize(("task", "sets"), TASKS, ids=[t for t, _ in TASKS])
 def test_each_orders_run_with_stopping_costs_what_the_full_run_counted_for_it(tmp_path, task, sets):
-    if task == "arm":  # its tiny evaluations are the slowest; 30 already grow 6 environments
-        sets = {**sets, "budget.evaluations": 30}
     orders = ("insertion", "parent", "population")
+    seed = SEEDS.get(task, 3)
     full, *cuts = in_processes(
         run,
-        (tmp_path, task, sets, "none", "none"),
-        *((tmp_path, task, {**sets, "order": order}, "both", order) for order in orders),
+        (tmp_path, task, sets, "none", "none", seed),
+        *((tmp_path, task, {**sets, "order": order}, "both", order, seed) for order in orders),
     )
     by_order = full["steps_by_order"]
     assert set(by_order) == set(ALL)
@@ -60,8 +61,11 @@ def test_each_orders_run_with_stopping_costs_what_the_full_run_counted_for_it(tm
 @pytest.mark.parametrize(("task", "sets"), TASKS, ids=[t for t, _ in TASKS])
 def test_the_exactness_pair_holds_under_pareto_dominance(tmp_path, task, sets):
     sets = {**sets, "dominance": "pareto"}
+    seed = SEEDS.get(task, 0)
     full, cut = in_processes(
-        run, (tmp_path, task, sets, "none", "none", 0), (tmp_path, task, sets, "both", "both", 0)
+        run,
+        (tmp_path, task, sets, "none", "none", seed),
+        (tmp_path, task, sets, "both", "both", seed),
     )
     assert cut["front_history_sha256"] == full["front_history_sha256"]
     assert cut["steps_simulated"] == full["steps_by_variant"]["ws1bs1"] < full["steps_simulated"]
