@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -137,6 +138,23 @@ def test_check_passes_the_contract_and_gymnasium_checker_and_shows_its_warnings(
     assert "contract holds" in res.stdout
     # gymnasium's advice is shown, plain, and does not fail the check
     assert "gym: warning: A Box observation space minimum value is -infinity" in res.stdout
+
+
+@pytest.mark.parametrize(("hi", "warned"), [(0.5, True), (1.0, False)])
+def test_check_warns_when_random_genomes_rewards_are_clipped_at_a_bound(hi, warned):
+    # the corridor pays 1 per step: above hi = 0.5 every step would count as the best
+    task = gym_task(env_id="gym_envs:Corridor-v0", reward_bounds=[0.0, hi])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        task.own_checks()
+    task.close()
+    clipped = [str(w.message) for w in caught if "(reward_bounds)" in str(w.message)]
+    if warned:
+        assert (
+            clipped and "in 100% of" in clipped[0] and "above hi = 0.5: counted as hi" in clipped[0]
+        )
+    else:
+        assert clipped == []
 
 
 BREAKS = ["--set", "env_id=gym_envs:Breaks-v0", "--set", "reward_bounds=0,1"]

@@ -367,23 +367,31 @@ class GymTask(Task):
 
     # ---------------------------------------------------------------- simulation
     def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
+        t = self.steps_per_env
+        for done, (reward, ended) in enumerate(self._rewards(genome, env_id), start=1):
+            yield self.normalise(reward)
+            if ended:
+                # the episode is over: the rest of the horizon is known without simulating it
+                rest = (self._fill,) * len(self._thresholds)
+                for _ in range(t - done):
+                    yield rest
+                return None
+        return None
+
+    def _rewards(self, genome: np.ndarray, env_id: int) -> Iterator[tuple[Any, bool]]:
+        """The environment's own reward at each step of an episode, and whether it ended."""
         env = self._rendered = self._env(env_id)
         _, reset_seed = self._instances[env_id]
         net = self.policy(genome)
         spaces = self.spaces
         observation, _ = env.reset(seed=reset_seed)
-        t = self.steps_per_env
-        for j in range(t):
+        for _ in range(self.steps_per_env):
             action = spaces.decode(net.step(spaces.encode(observation)))
             observation, reward, terminated, truncated, _ = env.step(action)
-            yield self.normalise(reward)
-            if terminated or truncated:
-                # the episode is over: the rest of the horizon is known without simulating it
-                rest = (self._fill,) * len(self._thresholds)
-                for _ in range(t - j - 1):
-                    yield rest
-                return None
-        return None
+            ended = bool(terminated or truncated)
+            yield reward, ended
+            if ended:
+                return
 
     def render_frame(self, width: int, height: int) -> np.ndarray:
         from PIL import Image
@@ -401,12 +409,39 @@ class GymTask(Task):
 
         problems = []
         for env_id in self._distinct():
+            self._warn_of_clipping(env_id)
             try:
                 with _gymnasium_warnings(self._gym, vector_reward=self._reward_space is not None):
                     check_env(self._env(env_id).unwrapped, skip_render_check=True)
             except Exception as exc:  # the checker raises assertion and other errors
                 problems.append(f"gymnasium check_env on instance {env_id}: {exc}")
         return problems
+
+    def _warn_of_clipping(self, env_id: int, genomes: int = 2) -> None:
+        """Warn when random genomes' rewards fall outside the bounds. Clipped, they all count
+        alike: above ``hi`` every such step is the best there is, and a run may succeed at
+        once with genomes no better than random."""
+        rng = np.random.default_rng(0)
+        rows = []
+        for _ in range(genomes):
+            for reward, _ in self._rewards(self.random_genome(rng), env_id):
+                self.normalise(reward)  # the right number of values
+                rows.append(np.asarray(reward, dtype=np.float64).ravel())
+        r = np.array(rows)
+        for k in range(r.shape[1]):
+            column = r[:, k]
+            which = "the reward" if r.shape[1] == 1 else f"reward value {k}"
+            for share, what in (
+                (np.mean(column > self._hi[k]), f"above hi = {self._hi[k]:g}: counted as hi"),
+                (np.mean(column < self._lo[k]), f"below lo = {self._lo[k]:g}: counted as lo"),
+                (np.mean(np.isnan(column)), "NaN: counted as lo"),
+            ):
+                if share > 0:
+                    warnings.warn(
+                        f"instance {env_id}: in {share:.0%} of {len(column)} steps of {genomes} "
+                        f"random genomes {which} is {what} (reward_bounds)",
+                        stacklevel=2,
+                    )
 
     def close(self) -> None:
         for env in self._envs.values():
