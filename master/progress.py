@@ -29,6 +29,7 @@ SAVED_KINDS = (("within", "ws1bs0"), ("between", "ws0bs1"), ("both", "ws1bs1"))
 BASELINE = "ws0bs0"
 SECONDS = frozenset({"wall", "cpu"})
 PANEL_WIDTH = 110  # columns at most
+BAR_WIDTH = 30  # the budget's bar, where there is room
 
 
 @dataclass(frozen=True)
@@ -220,8 +221,10 @@ def render_panel(snap: Snapshot, width: int | None = None) -> RenderableType:
     fraction = budget_fraction(snap)
     for label, text in panel_rows(snap):
         if label == "budget" and fraction is not None:
+            # a narrower bar on a narrow terminal, so that the budget's text stays on its line
+            bar = BAR_WIDTH if width is None else max(4, min(BAR_WIDTH, width - len(text) - 20))
             cell = Table.grid(padding=(0, 1))
-            cell.add_row(ProgressBar(total=1.0, completed=fraction, width=30), Text(text))
+            cell.add_row(ProgressBar(total=1.0, completed=fraction, width=bar), Text(text))
             grid.add_row(label, cell)
         else:
             grid.add_row(label, Text(text))

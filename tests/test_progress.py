@@ -14,11 +14,14 @@ import time
 import pytest
 from cli_runner import command, evo
 from evo_iupg.master.progress import (
+    PANEL_WIDTH,
     Snapshot,
     binding_limit,
+    budget_text,
     eta_s,
     panel_rows,
     plain_line,
+    render_panel,
     saved_percents,
     snapshot,
 )
@@ -94,6 +97,19 @@ def test_rate_front_and_workers_rows():
     assert r["front"] == "5"
     assert r["workers"] == "3 alive"
     assert "workers" not in rows(snap())  # a serial run has no workers to count
+
+
+@pytest.mark.parametrize("width", [60, 80, 110])
+def test_the_budget_row_keeps_its_text_on_one_line_on_a_narrow_terminal(width):
+    from rich.console import Console
+
+    console = Console(width=width, force_terminal=False, color_system=None)
+    with console.capture() as capture:
+        console.print(render_panel(snap(), min(width, PANEL_WIDTH)))
+    lines = capture.get().splitlines()
+    budget = next(line for line in lines if "budget" in line)
+    assert budget_text(snap()) in budget  # the ETA not wrapped onto the next line
+    assert "━" in budget and all(len(line) <= width for line in lines)  # the bar is there
 
 
 def test_the_plain_line_is_one_line_with_the_same_facts():
