@@ -53,7 +53,7 @@ from typing import Any
 
 import zenoh
 from evo_iupg.common.core.config import flatten
-from evo_iupg.common.core.errors import BadInput, RunFailed, one_line
+from evo_iupg.common.core.errors import BadInput, RunFailed, debugging, one_line
 from evo_iupg.common.core.jobs import STOPPING_NAMES
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
@@ -90,7 +90,6 @@ PENDING, RUNNING, DONE, FAILED = "pending", "running", "done", "failed"
 
 FINISHED_MIN_S = 0.5  # after the last run, answer "finished" at least this long ...
 FINISHED_WAIT_S = 30.0  # ... and until every follower has left, at most this long
-DEBUG_ENV = "EVO_DEBUG"
 
 
 # --------------------------------------------------------------------------- the plan
@@ -639,7 +638,7 @@ def _run_one(
     except (BadInput, RunFailed) as exc:
         _failed(index, i, run_dir, str(exc))
     except Exception as exc:  # a bug or a task that raises: this run fails, the campaign goes on
-        if os.environ.get(DEBUG_ENV):
+        if debugging():
             traceback.print_exc()
         _failed(index, i, run_dir, f"internal error: {one_line(exc)}")
     else:

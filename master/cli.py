@@ -5,7 +5,6 @@ Bad input: one line on stderr, exit code 2; no traceback.
 
 from __future__ import annotations
 
-import os
 import re
 import signal
 import sys
@@ -15,7 +14,7 @@ from typing import Annotated, Any
 
 import typer
 from evo_iupg.common.core.config import parse_assignments
-from evo_iupg.common.core.errors import BadInput, RunFailed, one_line
+from evo_iupg.common.core.errors import DEBUG_ENV, BadInput, RunFailed, debugging, one_line
 
 try:  # typer < 0.20 depends on click; later releases vendor it
     from click.exceptions import ClickException as _CliError
@@ -26,7 +25,6 @@ except ImportError:  # pragma: no cover - depends on the installed typer
 EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-DEBUG_ENV = "EVO_DEBUG"  # set to 1 for tracebacks instead of one-line errors
 
 
 def _sigterm_interrupts() -> None:
@@ -98,13 +96,13 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         print(f"{prog}: interrupted (summary written)", file=sys.stderr)
         return _interrupted()
     except OSError as exc:  # a path the user gave that the checks where it entered missed
-        if os.environ.get(DEBUG_ENV):
+        if debugging():
             raise
         where = f" {exc.filename}" if exc.filename else ""
         print(f"{prog}: error:{where} {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except Exception as exc:  # anything else is our bug: one line, the traceback on request
-        if os.environ.get(DEBUG_ENV):
+        if debugging():
             raise
         print(
             f"{prog}: internal error: {one_line(exc)} (set {DEBUG_ENV}=1 for the traceback)",
@@ -448,7 +446,7 @@ def replay(
         status = (
             "" if logged is None else ("  = logged" if logged == v else f"  != logged {logged}")
         )
-        print(f"genome {result.genome_id} env {e}: {[round(x, 6) for x in v]}{status}")
+        print(f"genome {result.genome_id} env {e}: {[round(float(x), 6) for x in v]}{status}")
     if gif is not None:
         print(f"{gif}: {result.frames} frames")
     if not result.reproduced:
@@ -558,6 +556,10 @@ def check(
     task: Annotated[str, typer.Argument(help="a registered task or module:Class")],
     preset: PresetOpt = "tiny",
     set_: SetOpt = None,
+    genomes: Annotated[
+        int, typer.Option(min=1, max=10_000, help="random genomes, each in every environment")
+    ] = 2,
+    seed: Annotated[int, typer.Option(min=0, help="seed of the random genomes")] = 0,
 ) -> None:
     """Check a task keeps the contract early stopping relies on (H <= hmax, determinism)."""
     from evo_iupg.common.core.task_check import check_task
@@ -567,7 +569,7 @@ def check(
     built = build(spec)[0]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        problems = check_task(built)
+        problems = check_task(built, genomes=genomes, seed=seed)
     # what the task's own checker advises (gymnasium's check_env): shown, not a failure
     for note in dict.fromkeys(_plain(str(w.message)) for w in caught):
         print(f"{task}: warning: {note}")

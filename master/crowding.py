@@ -319,6 +319,8 @@ class DeterministicCrowding(Search):
                 "error": ind.error(),
                 "expression": str(ind.genome),
                 "genome": self.task.encode_genome(ind.genome),
+                # per point, for evo replay to check against (a stopped child's are bounds)
+                "values": {} if ind.stopped else {str(e): list(v) for e, v in ind.values.items()},
             }
             for ind in ranked
         ]

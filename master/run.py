@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from evo_iupg.common.core.config import read_config_file, resolve
-from evo_iupg.common.core.errors import BadInput, RunFailed, one_line
+from evo_iupg.common.core.errors import BadInput, RunFailed, debugging, one_line
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
@@ -146,14 +149,52 @@ def checked_task(spec: RunSpec) -> Task:
     would refuse (BadInput), found without building the population, so that a campaign
     can check its whole plan before it runs anything."""
     task = load_task_class(spec.task_name)(spec.config)
+    _check_genome_encoding(task, spec.task_name)
     if task.algorithm == "crowding":
         if int(spec.config["population"]) % 2:
             raise BadInput("config key 'population': deterministic crowding needs an even size")
         if not isinstance(task, CrowdingTask):
             raise BadInput(f"task {spec.task_name}: crowding needs crossover and distance")
+        _check_crowding_task(task, spec.task_name)
     elif task.algorithm != "pareto":
         raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
     return task
+
+
+def _check_genome_encoding(task: Task, name: str) -> None:
+    """A genome goes to workers, best.json and checkpoints as ``encode_genome`` makes it: a
+    task whose genomes cannot be encoded would fail there, after the run (its own generator:
+    the run's is untouched)."""
+    try:
+        genome = task.random_genome(np.random.default_rng(0))
+        json.dumps(task.encode_genome(genome))
+        task.decode_genome(task.encode_genome(genome))
+    except Exception as exc:
+        raise BadInput(
+            f"task {name}: a random genome cannot be encoded ({one_line(exc)}); a genome that "
+            "is not an array of numbers needs its own encode_genome and decode_genome"
+        ) from None
+
+
+def _check_crowding_task(task: Any, name: str) -> None:
+    """What deterministic crowding assumes of its task: one objective (a child is compared
+    with its parent on it), and environments 0, 1, ... for the points it adds in turn."""
+    if len(task.objectives) != 1:
+        raise BadInput(
+            f"task {name}: deterministic crowding takes one objective (e.g. -error with hmax 0), "
+            f"not {len(task.objectives)}"
+        )
+    needed = int(task.initial_points) + int(task.generations) - 1
+    if tuple(task.environments)[:needed] != tuple(range(needed)):
+        raise BadInput(
+            f"task {name}: crowding uses points 0..{needed - 1} (initial_points + generations - 1"
+            f" = {needed}); the task's environments are {_ids(task.environments)}"
+        )
+
+
+def _ids(envs: Any) -> str:
+    envs = tuple(envs)
+    return str(list(envs)) if len(envs) <= 6 else f"{len(envs)} from {envs[0]}"
 
 
 def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[str, Any]:
@@ -286,6 +327,8 @@ def _evaluation_failed(search: Search, job: Job, exc: Exception) -> str:
     """Log a failed evaluation as a worker's failure is logged and say why the run stops: in
     one process an evaluation is deterministic, so a retry would fail alike. The job stays in
     flight, so ``--resume`` (once the task is mended) evaluates it again."""
+    if debugging():
+        traceback.print_exc()
     error = one_line(exc)
     search.events.append(
         {"type": "failure", "worker": "local", "job_id": job.job_id, "error": error}

@@ -133,7 +133,7 @@ class MasterService:
         try:
             self.session = open_session(config) if session is None else session
         except BaseException:
-            self.task.close()  # it may hold simulator clients and environments
+            self._close_built()
             raise
         if not resume:
             try:
@@ -142,8 +142,17 @@ class MasterService:
             except BaseException:
                 if self._owns_session:
                     self.session.close()
+                self._close_built()
                 raise
         self._declare()
+
+    def _close_built(self) -> None:
+        """What the constructor made before it failed: the task (simulator clients,
+        environments) and, on a resume, the run directory's open log."""
+        self.task.close()
+        rundir = getattr(self, "rundir", None)
+        if rundir is not None:
+            rundir.close()
 
     # ------------------------------------------------------------------ zenoh side
     def _declare(self) -> None:

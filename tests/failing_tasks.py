@@ -8,6 +8,8 @@ import numpy as np
 from evo_iupg.common.core.bound import Objective
 from evo_iupg.common.core.genome import BoxSpace, GeneBlock
 from evo_iupg.common.core.task import Episode, Task
+from evo_iupg.common.tasks.symreg import SymbolicRegressionTask
+from synthetic import SyntheticTask
 
 
 class RaisingTask(Task):
@@ -33,3 +35,42 @@ class RaisingTask(Task):
         for _ in range(3):
             yield (0.5,)
         raise ZeroDivisionError("a bug in the task")
+
+
+class _SymregVariant(SymbolicRegressionTask):
+    """Deterministic crowding's own example, with one of its assumptions broken."""
+
+    presets: ClassVar[dict] = {
+        name: {**values, "points": 4, "generations": 3}
+        for name, values in SymbolicRegressionTask.presets.items()
+    }
+
+
+class TwoObjectiveCrowding(_SymregVariant):
+    @property
+    def objectives(self) -> tuple[Objective, ...]:
+        return (*super().objectives, Objective("size", 0.0))
+
+
+class TooFewPointsCrowding(_SymregVariant):
+    @property
+    def environments(self) -> tuple[int, ...]:
+        return (0, 1, 2)  # crowding adds points up to 4 + 3 - 2 = 5
+
+
+class NoOutputsCrowding(_SymregVariant):
+    def episode(self, genome, env_id, rng):
+        yield from super().episode(genome, env_id, rng)  # its outputs dropped
+
+
+class DictGenomeTask(SyntheticTask):
+    """Genomes as dicts, without the encode_genome/decode_genome they then need."""
+
+    def random_genome(self, rng):
+        return {"levels": super().random_genome(rng)}
+
+    def mutate(self, genome, rng):
+        return {"levels": super().mutate(genome["levels"], rng)}
+
+    def episode(self, genome, env_id, rng):
+        return super().episode(genome["levels"], env_id, rng)

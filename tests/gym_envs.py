@@ -47,19 +47,24 @@ class NoSeed(Corridor):
 
 class Breaks(Corridor):
     """A corridor that breaks one promise of its declared spaces, as its keywords say: its
-    observations hold ``obs_values`` values (1 declared), its reward ``reward_values`` (0: a
-    scalar), or it raises in step ``raise_at`` (counted over the instance's life). ``action_shape``
-    declares a Box action of that shape instead (pushing right while the first value is > 0)."""
+        observations hold ``obs_values`` values (1 declared), its reward ``reward_values`` (0: a
+        scalar), or it raises in step ``raise_at`` or its observations hold 2 values from step
+    ``wide_from`` on (both counted over the instance's life). ``action_shape``
+        declares a Box action of that shape instead (pushing right while the first value is > 0)."""
 
-    def __init__(self, obs_values=1, reward_values=0, raise_at=0, action_shape=None, **kw):
+    def __init__(
+        self, obs_values=1, reward_values=0, raise_at=0, action_shape=None, wide_from=0, **kw
+    ):
         super().__init__(**kw)
         self.obs_values, self.reward_values, self.raise_at = obs_values, reward_values, raise_at
+        self.wide_from = wide_from
         self.action_shape = tuple(action_shape) if action_shape else None
         if self.action_shape:
             self.action_space = gym.spaces.Box(-1.0, 1.0, self.action_shape, dtype=np.float32)
 
     def _obs(self, obs):
-        return np.full(self.obs_values, obs[0], dtype=np.float32)
+        wide = self.wide_from and self.steps_taken >= self.wide_from
+        return np.full(2 if wide else self.obs_values, obs[0], dtype=np.float32)
 
     def reset(self, *, seed=None, options=None):
         obs, info = super().reset(seed=seed)

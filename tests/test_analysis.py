@@ -556,6 +556,11 @@ def test_bad_sets_of_cost_tables_are_rejected(tmp_path):
     within = ("d7-s3-within.json", {**base[0][1], "seed": 3, "stopping": "within"})
     results, left_out = fig7_results([*base, within])
     assert len(results[0].pairs) == 2 and left_out == ["d7-s3-within.json (stopping within)"]
+    # so is a run of another crowding task, which has no target depth
+    other = ("mine-s3.json", {**base[0][1], "seed": 3, "task": "mine:Crowd", "target_depth": None})
+    results, left_out = fig7_results([*base, other])
+    assert len(results[0].pairs) == 2
+    assert left_out == ["mine-s3.json (task mine:Crowd: Fig. 7 is per symreg target depth)"]
     with pytest.raises(BadInput, match="cpu_s is not a list as long"):
         checked_table({**base[0][1], "cpu_s": [1.0]}, "x.json")
     lin = {v: [1.0, 2.0, 3.0] for v in VARIANTS}
@@ -681,9 +686,10 @@ def test_one_figure_per_depth_and_depth_7_by_default(tmp_path):
 
 
 # ------------------------------------------- cost files and campaigns of real tiny runs
-# 140 evaluations: seed 1 conquers all 12 environments by its 138th, seed 6 four by its 52nd
-# (one budget for all: the report groups runs by their config)
-ROBOT_SEEDS = (11, 3)  # 11 conquers all 12 environments by 73 evaluations, 3 six
+# 140 evaluations (one budget for all: the report groups runs by their config): seed 11
+# conquers all 12 environments by its 73rd, seed 3 six. Neither run is cut between
+# environments; tests/test_arm.py checks the cost table of a run that is.
+ROBOT_SEEDS = (11, 3)
 ROBOT_RUNS = [(seed, mode) for seed in ROBOT_SEEDS for mode in ("none", "both")]
 
 

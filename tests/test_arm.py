@@ -27,6 +27,7 @@ from evo_iupg.common.tasks.arm import (
     shape_of,
 )
 from evo_iupg.common.tasks.bullet import p
+from evo_iupg.master.analysis.costs import run_cost_table
 from evo_iupg.master.run import build, resolve_spec
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -240,6 +241,12 @@ def test_arm_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
     assert a["steps_by_variant"]["ws1bs1"] == b["steps_simulated"] < a["steps_simulated"]
     variant = a["steps_by_variant"]
     assert variant["ws0bs1"] < variant["ws0bs0"]  # between stopping cut whole environments
+    # the cost table counts the environments each run started: the cut run fewer, exactly
+    # what the full run's counterfactual says it would (Fig. 6's counts)
+    envs = {m: run_cost_table(tmp_path / m)["envs_per_genome"] for m in modes}
+    assert envs["both"]["envs_started"] != envs["none"]["envs_started"]
+    assert envs["both"]["envs_started"] == envs["none"]["envs_by_variant"]["ws1bs1"]
+    assert envs["none"]["envs_started"] == envs["none"]["envs_by_variant"]["ws0bs0"]
 
 
 def test_arm_replay_reproduces_and_renders(arm_run, tmp_path):

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from evo_iupg.common.core.accounting import variant_steps
 from evo_iupg.common.core.bound import bound_from_known, fitness
-from evo_iupg.common.core.evaluator import _NoOtherEnvs, _OtherEnvs, evaluate
+from evo_iupg.common.core.evaluator import BrokenEpisode, _NoOtherEnvs, _OtherEnvs, evaluate
 from evo_iupg.common.core.jobs import STOP_BETWEEN, STOP_WITHIN, Job, Stopping
 from evo_iupg.common.core.rng import DeferredGenerator, evaluation_rng, master_rng
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from synthetic import SyntheticTask
+from synthetic import SyntheticTask, TraceTask
 
 SEED = 5
 MODES = ("none", "within", "between", "both")
@@ -318,3 +318,18 @@ def test_the_other_environments_sums_are_the_loops_bit_for_bit(n_envs, n_obj, se
         if env not in known:
             rows[env], sizes[env] = settled
         others.settle(env, *settled)
+
+
+@pytest.mark.parametrize(
+    ("value", "stopping"), [(1.25, "none"), (float("nan"), "both")], ids=["above", "nan"]
+)
+def test_a_step_above_hmax_or_nan_fails_the_evaluation_in_any_run(value, stopping):
+    # the bound counts every step still to come at hmax: a step above it would make the bound
+    # no bound, and a stop decided on it unsafe, so the evaluator refuses it in runs too
+    traces = [[[0.5, 0.5]] * 4, [[0.5, 0.5], [0.5, 0.5], [0.5, value], [0.5, 0.5]]]
+    task = TraceTask(traces, [1.0, 1.0])
+    job = Job(1, 1, None, 0, 0, (0, 1), (0, 1), bar=np.array([[0.1, 0.1]]))
+    with pytest.raises(BrokenEpisode, match=r"step 3 in environment 1 yielded .* objective 1"):
+        evaluate(task, job, 0, Stopping.parse(stopping))
+    traces[1][2] = [0.5, 1.0]  # hmax itself is allowed
+    assert evaluate(task, job, 0, Stopping.parse(stopping)).values[1] == [0.5, 0.625]

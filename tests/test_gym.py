@@ -184,7 +184,7 @@ def test_an_environment_breaking_what_it_declares_exits_2_before_the_run(
     assert not (tmp_path / "out").exists()
 
 
-def test_an_observation_breaking_its_space_mid_run_stops_the_evaluation_naming_it():
+def test_spaces_and_rewards_refuse_what_the_environment_does_not_declare():
     task = gym_task(env_id="gym_envs:Breaks-v0", reward_bounds=[0.0, 1.0], steps_per_env=5)
     with pytest.raises(BrokenEpisode, match=r"shape \(2,\) holds 2 values, .* declares 1"):
         task.spaces.encode(np.zeros(2))
@@ -205,15 +205,26 @@ def test_a_box_action_of_several_dimensions_reaches_the_environment_in_its_shape
     task.close()
 
 
-def test_a_serial_run_whose_environment_raises_fails_in_one_line_and_resumes(tmp_path):
+@pytest.mark.parametrize(
+    ("keywords", "error"),
+    [
+        ({"raise_at": 30}, "RuntimeError: physics exploded"),
+        # past the probe: the breach shows in the run, and is not broadcast into one
+        ({"wide_from": 10}, "BrokenEpisode: gym_envs:Breaks-v0: an observation of shape (2,)"),
+    ],
+    ids=["raises", "breaks-its-space"],
+)
+def test_a_serial_run_whose_environment_fails_mid_run_ends_in_one_line_and_resumes(
+    tmp_path, keywords, error
+):
     out = tmp_path / "run"
     args = ["run", "gym", "--preset", "tiny", "--workers", "0", "--quiet", *BREAKS,
-            "--set", 'env_kwargs=[{"raise_at": 30}]']  # fmt: skip
+            "--set", f"env_kwargs=[{json.dumps(keywords)}]"]  # fmt: skip
     res = evo(*args, "--out", str(out), cwd=HERE)
     assert res.returncode == 1, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1, res.stderr
-    assert "the evaluation of genome 0 failed, as job 0: RuntimeError: physics exploded" in lines[0]
+    assert f"the evaluation of genome 0 failed, as job 0: {error}" in lines[0]
     assert f"(checkpoint in {out})" in lines[0]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"] == "failed" and summary["evaluations"] == 0
@@ -221,7 +232,17 @@ def test_a_serial_run_whose_environment_raises_fails_in_one_line_and_resumes(tmp
     assert [e["job_id"] for e in events if e["type"] == "failure"] == [0]
     # the checkpoint holds the job: a resume evaluates it again (and, unmended, fails alike)
     again = evo("run", "--resume", str(out), "--workers", "0", "--quiet", cwd=HERE)
-    assert again.returncode == 1 and "as job 1: RuntimeError" in again.stderr, again.stderr
+    assert again.returncode == 1 and f"as job 1: {error}" in again.stderr, again.stderr
+
+
+def test_check_names_an_environment_that_raises_mid_episode_and_does_not_crash():
+    from evo_iupg.common.core.task_check import check_task
+
+    task = gym_task(env_id="gym_envs:Breaks-v0", reward_bounds=[0.0, 1.0],
+                    env_kwargs='[{"raise_at": 30}]')  # fmt: skip
+    problems = check_task(task)
+    assert "env 0: an episode raised RuntimeError: physics exploded" in problems
+    assert "instance 0: an episode raised RuntimeError: physics exploded" in problems
 
 
 def test_check_reports_an_environment_that_ignores_its_seed():
@@ -279,7 +300,7 @@ def test_make_keyword_tables_are_the_environments():
         (["env_id=CartPole-v1", "reward_bounds=0,1", "thresholds=0.5,0.5"], "give 1 value ("),
         (
             ["env_id=mo-mountaincarcontinuous-v0", 'env_kwargs=[{"goal_velocity": 0}, {"no": 1}]'],
-            "config key 'env_kwargs' (instance 1): ",
+            "config key 'env_kwargs': cannot make 'mo-mountaincarcontinuous-v0' (instance 1, ",
         ),
     ],
 )

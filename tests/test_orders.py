@@ -55,6 +55,8 @@ def test_each_orders_run_with_stopping_costs_what_the_full_run_counted_for_it(tm
     for order, cut in zip(orders, cuts, strict=True):
         assert cut["front_history_sha256"] == full["front_history_sha256"], order
         assert cut["steps_simulated"] == by_order[order], order
+    # not vacuous: in every order stopping cut something
+    assert all(by_order[o] < full["steps_simulated"] for o in ORDER_NAMES), by_order
     assert by_order["floor"] <= by_order["hindsight"] <= min(by_order[o] for o in ORDER_NAMES)
 
 

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
+import pytest
+from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.task import load_task_class
 from evo_iupg.common.tasks.symreg import ADD, CONST, COS, SIN, SymbolicRegressionTask, Tree, X, grow
 from evo_iupg.common.tasks.symreg import evaluate_tree as run_tree
-from evo_iupg.master.run import build, resolve_spec
+from evo_iupg.master.run import build, resolve_spec, run_serial
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -102,3 +107,32 @@ def test_crowding_distance_adds_each_points_summed_difference_in_point_order():
         expected += float(np.sum(np.abs(a[p].astype(np.float64) - b[p])))
     assert SymbolicRegressionTask.distance(a, b) == expected
     assert SymbolicRegressionTask.distance(a, a) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("name", "needle"),
+    [
+        ("TwoObjectiveCrowding", "deterministic crowding takes one objective"),
+        ("TooFewPointsCrowding", "crowding uses points 0..5 (initial_points + generations - 1"),
+    ],
+)
+def test_a_crowding_task_breaking_what_crowding_assumes_is_refused_before_the_run(name, needle):
+    with pytest.raises(BadInput, match=re.escape(needle)):
+        build(resolve_spec(f"failing_tasks:{name}", "tiny", "both", None, {}, 1))
+
+
+def test_crowding_tasks_get_crowdings_own_config_keys():
+    fields = load_task_class("failing_tasks:TwoObjectiveCrowding").config_fields()
+    assert "crossover_rate" in fields and "crossover_rate" in SymbolicRegressionTask.config_fields()
+    assert "crossover_rate" not in load_task_class("synthetic:SyntheticTask").config_fields()
+
+
+def test_replay_of_a_crowding_run_checks_every_point_of_its_best(tmp_path):
+    from evo_iupg.master.replay import replay
+
+    out = tmp_path / "run"
+    spec = resolve_spec("symreg", "tiny", "both", None, {"generations": "3"}, 2)
+    run_serial(spec, out, show_progress=False)
+    result = replay(out, None, None, None)
+    assert sorted(result.logged) == list(range(len(result.logged))) and len(result.logged) > 3
+    assert result.reproduced and result.values == result.logged

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.task_check import check_task
 from evo_iupg.master.run import build, resolve_spec
 from synthetic import SyntheticTask
@@ -61,6 +62,29 @@ class Raises(SyntheticTask):
         raise FloatingPointError("the simulation diverged")
 
 
+class TooHighInAMiddleEnvironment(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        for _ in range(self.steps_per_env):
+            yield (1.5 if env_id == 2 else 0.5, 0.0)  # of 4 environments, neither end
+
+
+class NotANumber(SyntheticTask):
+    def episode(self, genome, env_id, rng):
+        for _ in range(self.steps_per_env):
+            yield (float("nan"), 0.0)
+
+
+class DictGenome(SyntheticTask):
+    def random_genome(self, rng):
+        return {"levels": super().random_genome(rng)}
+
+    def mutate(self, genome, rng):
+        return {"levels": super().mutate(genome["levels"], rng)}
+
+    def episode(self, genome, env_id, rng):
+        return super().episode(genome["levels"], env_id, rng)
+
+
 class TooLong(SyntheticTask):
     def episode(self, genome, env_id, rng):
         while True:  # a broken task that never ends: the evaluator must refuse step t + 1
@@ -77,6 +101,9 @@ class TooLong(SyntheticTask):
         (TooFewValues, "yielded 1 values for 2 objectives"),
         (TooManyValues, "yielded 3 values for 2 objectives"),
         (Raises, "an episode raised FloatingPointError: the simulation diverged"),
+        (TooHighInAMiddleEnvironment, "in environment 2 yielded 1.5 for objective 0: it exceeds"),
+        (NotANumber, "yielded nan for objective 0: it exceeds hmax 1.0 or is not a number"),
+        (DictGenome, "encode_genome/decode_genome fail on a random genome (TypeError"),
         # not blamed on the genome encoding as well
         (NondeterministicEveryTime, "other values"),
     ],
@@ -94,3 +121,16 @@ def test_a_tasks_hmax_is_worked_out_once_and_cannot_be_changed():
     assert list(hmax) == [o.hmax for o in task.objectives]
     with pytest.raises(ValueError):
         hmax[0] = 2.0
+
+
+def test_a_crowding_task_whose_episodes_return_no_outputs_is_reported():
+    task, _ = build(resolve_spec("failing_tasks:NoOutputsCrowding", "tiny", "none", None, {}, 1))
+    problems = check_task(task)
+    assert problems and all("crowding's distance compares the per-point outputs" in p
+                            for p in problems), problems  # fmt: skip
+
+
+def test_a_task_whose_genomes_cannot_be_encoded_is_refused_before_the_run():
+    # else it fails where a genome is first encoded: a worker's job, or best.json at the end
+    with pytest.raises(BadInput, match=r"a random genome cannot be encoded .*encode_genome"):
+        build(resolve_spec("failing_tasks:DictGenomeTask", "tiny", "both", None, {}, 1))

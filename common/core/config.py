@@ -149,6 +149,11 @@ COMMON_FIELDS: dict[str, Field] = {
     ),
 }
 
+# Keys of deterministic crowding, which every task of that algorithm understands too.
+CROWDING_FIELDS: dict[str, Field] = {
+    "crossover_rate": Field(float, 1.0, 0.0, 1.0, "probability a pair is crossed"),
+}
+
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """``{"budget": {"steps": 5}}`` -> ``{"budget.steps": 5}``."""

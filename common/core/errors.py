@@ -3,6 +3,15 @@ go on (exit code 1)."""
 
 from __future__ import annotations
 
+import os
+
+DEBUG_ENV = "EVO_DEBUG"  # set to 1 for tracebacks instead of one-line errors
+
+
+def debugging() -> bool:
+    """Whether the user asked for tracebacks (``EVO_DEBUG=1``)."""
+    return bool(os.environ.get(DEBUG_ENV))
+
 
 class BadInput(ValueError):
     """Invalid configuration, flag, task name or file. The message is the whole report."""

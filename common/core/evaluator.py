@@ -62,8 +62,10 @@ StepHook = Callable[[int, Sequence[float]], None]
 
 class BrokenEpisode(RuntimeError):
     """A task's episode broke the contract: it yielded more or fewer than ``steps_per_env``
-    steps or another number of values than the task has objectives, or (the gym task) its
-    environment returned what its declared spaces do not allow."""
+    steps, another number of values than the task has objectives (checked at its first step),
+    or a value above its objective's ``hmax`` or NaN (checked at every step: the bound is
+    only an upper bound if none is); or (the gym task) its environment returned what its
+    declared spaces do not allow."""
 
 
 class _Bar:
@@ -245,7 +247,14 @@ def evaluate(
                         f"values for {n_obj} objectives"
                     )
                 for k in range(n_obj):
-                    sums[k] += h[k]
+                    x = h[k]
+                    if not x <= hmax[k]:  # above hmax (or NaN) the bound would not be one
+                        raise BrokenEpisode(
+                            f"task {task.name}: step {done} in environment {env} yielded "
+                            f"{float(x)!r} for objective {k}: it exceeds hmax {hmax[k]!r} "
+                            "or is not a number"
+                        )
+                    sums[k] += x
                 if on_step is not None:
                     on_step(env, h)
                 if trace is not None:

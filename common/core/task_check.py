@@ -31,34 +31,68 @@ def run_one(task: Task, genome: Any, env: int, seed: int, genome_id: int) -> tup
 
 
 def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
+    """The problems found (empty: none) with ``genomes`` random genomes drawn from ``seed``:
+    each simulated in every environment (the evaluator refuses a value above ``hmax``, NaN
+    or a wrong count), its encoding round-tripped, and its episodes in the first and the
+    last environment repeated (determinism, no state carried over). Closes the task."""
     problems: list[str] = []
-    hmax = [float(h) for h in task.hmax]
-    k = len(hmax)
     rng = master_rng(seed)
     envs = list(task.environments)
     if not envs:
         return ["the task declares no environments"]
     if any(o.hmax is None or not math.isfinite(o.hmax) for o in task.objectives):
         problems.append("every objective needs a finite hmax")
-    picks = [envs[0], envs[-1]]
     try:
         for g in range(genomes):
             genome = task.random_genome(rng)
             child = task.mutate(genome, rng)
             if child is genome:
                 problems.append("mutate must return a new genome, not modify its argument")
-            for env in picks:
+            problems += _check_encoding(task, genome)
+            firsts = {}
+            for env in envs:
                 try:
-                    problems += _check_episode(task, genome, env, seed, g, rng, envs, hmax, k)
+                    firsts[env] = _bounded_episode(task, genome, env, seed, g)
+                    if task.algorithm == "crowding" and firsts[env][1] is None:
+                        problems.append(
+                            f"env {env}: the episode returned nothing: crowding's distance "
+                            "compares the per-point outputs a crowding task's episode returns"
+                        )
+                except BrokenEpisode as exc:
+                    problems.append(str(exc).split(": ", 1)[-1])
                 except Exception as exc:  # the task's own code: a problem to name, not a crash
                     problems.append(f"env {env}: an episode raised {one_line(exc)}")
-        problems += task.own_checks()
+            for env in dict.fromkeys((envs[0], envs[-1])):
+                if env in firsts:
+                    problems += _check_repeat(task, genome, env, seed, g, rng, envs, firsts[env])
+        try:
+            problems += task.own_checks()
+        except Exception as exc:
+            problems.append(f"the task's own checks raised {one_line(exc)}")
     finally:
         task.close()
     return list(dict.fromkeys(problems))  # each problem once, in the order found
 
 
-def _check_episode(
+def _check_encoding(task: Task, genome: Any) -> list[str]:
+    try:
+        task.decode_genome(task.encode_genome(genome))
+    except Exception as exc:
+        return [
+            f"encode_genome/decode_genome fail on a random genome ({one_line(exc)}): a genome "
+            "that is not an array of numbers needs its own encode_genome and decode_genome"
+        ]
+    return []
+
+
+def _bounded_episode(task: Task, genome: Any, env: int, seed: int, g: int) -> tuple[list, Any]:
+    steps, extra = run_one(task, genome, env, seed, g)
+    if any(not math.isfinite(x) for h in steps for x in h):
+        raise BrokenEpisode(f"check: env {env}: a step yielded an infinite value")
+    return steps, extra
+
+
+def _check_repeat(
     task: Task,
     genome: Any,
     env: int,
@@ -66,33 +100,27 @@ def _check_episode(
     g: int,
     rng: np.random.Generator,
     envs: list[int],
-    hmax: list[float],
-    k: int,
+    first_run: tuple[list, Any],
 ) -> list[str]:
+    """The same episode again after another one, and after an encoding round trip."""
+    first, extra = first_run
     problems: list[str] = []
     try:
-        first, extra = run_one(task, genome, env, seed, g)
-    except BrokenEpisode as exc:
-        return [str(exc).split(": ", 1)[-1]]
-    for j, h in enumerate(first):
-        if len(h) != k:
-            problems.append(f"env {env} step {j}: {len(h)} values for {k} objectives")
-            break
-        bad = [i for i in range(k) if not (h[i] <= hmax[i] + 1e-12)]
-        if bad or any(not math.isfinite(x) for x in h):
-            problems.append(f"env {env} step {j}: {h} exceeds hmax {hmax} or is not finite")
-            break
-    # another episode in between: the next one must not depend on it
-    run_one(task, task.random_genome(rng), envs[len(envs) // 2], seed, 10_000 + g)
-    again, extra_again = run_one(task, genome, env, seed, g)
-    if again != first:
-        problems.append(f"env {env}: the same genome and generator gave other values")
-    if not _same(extra, extra_again):
-        problems.append(f"env {env}: the same genome gave other episode extras")
-    if problems:  # a nondeterministic episode would fail the encoding check too, wrongly
+        # another episode in between: the next one must not depend on it
+        run_one(task, task.random_genome(rng), envs[len(envs) // 2], seed, 10_000 + g)
+        again, extra_again = run_one(task, genome, env, seed, g)
+        if again != first:
+            # nondeterministic: an encoding check would fail too, and blame the encoding
+            return [f"env {env}: the same genome and generator gave other values"]
+        if not _same(extra, extra_again):
+            problems.append(f"env {env}: the same genome gave other episode extras")
+    except Exception as exc:
+        return [*problems, f"env {env}: a repeated episode raised {one_line(exc)}"]
+    try:
+        decoded = task.decode_genome(task.encode_genome(genome))
+    except Exception:  # _check_encoding reports it
         return problems
-    twice, _ = run_one(task, task.decode_genome(task.encode_genome(genome)), env, seed, g)
-    if twice != first:
+    if run_one(task, decoded, env, seed, g)[0] != first:
         problems.append("a genome does not survive encode_genome/decode_genome")
     return problems
 

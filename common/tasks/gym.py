@@ -62,8 +62,12 @@ def import_gymnasium() -> Any:
     return gym
 
 
-def make_env(gym: Any, env_id: str, kwargs: Mapping[str, Any], steps: int, **extra: Any) -> Any:
-    """``gymnasium.make`` with the run's horizon; BadInput names an unknown or broken id."""
+def make_env(
+    gym: Any, env_id: str, kwargs: Mapping[str, Any], steps: int, instance: int = 0, **extra: Any
+) -> Any:
+    """``gymnasium.make`` with the run's horizon; BadInput names an unknown or broken id, or
+    the instance's keywords."""
+    where = f" (instance {instance}, keywords {dict(kwargs)})" if kwargs else ""
     if ":" in env_id and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # module:Env-v0 from the current directory, as for tasks
     if env_id.startswith("mo-") and "mo_gymnasium" not in sys.modules:
@@ -75,8 +79,13 @@ def make_env(gym: Any, env_id: str, kwargs: Mapping[str, Any], steps: int, **ext
     except gym.error.Error as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BadInput(f"config key 'env_id': {env_id!r}: {first}") from None
-    except (ImportError, TypeError, ValueError) as exc:
-        raise BadInput(f"config key 'env_id': cannot make {env_id!r}: {exc}") from None
+    except TypeError as exc:
+        key = "env_kwargs" if kwargs else "env_id"  # most likely a keyword it does not take
+        raise BadInput(f"config key {key!r}: cannot make {env_id!r}{where}: {exc}") from None
+    except Exception as exc:  # the environment's own constructor
+        raise BadInput(
+            f"config key 'env_id': cannot make {env_id!r}{where}: {one_line(exc)}"
+        ) from None
 
 
 def reward_bounds(
@@ -131,6 +140,13 @@ class Spaces:
     act_dtype: Any
     act_shape: tuple[int, ...]
 
+    def __post_init__(self) -> None:
+        # what encode needs per step, worked out once
+        finite = np.isfinite(self.obs_lo) & np.isfinite(self.obs_hi)
+        object.__setattr__(self, "_finite", finite)
+        object.__setattr__(self, "_offset", np.where(finite, self.obs_lo, 0.0))
+        object.__setattr__(self, "_span", np.where(finite, self.obs_hi - self.obs_lo, 1.0))
+
     @classmethod
     def of(cls, gym: Any, env: Any, env_id: str) -> Spaces:
         box, discrete = gym.spaces.Box, gym.spaces.Discrete
@@ -176,10 +192,8 @@ class Spaces:
             )
         if np.isnan(x).any():
             raise BrokenEpisode(f"{self.env_id}: an observation holds NaN")
-        finite = np.isfinite(self.obs_lo) & np.isfinite(self.obs_hi)
-        span = np.where(finite, self.obs_hi - self.obs_lo, 1.0)
-        scaled = 2.0 * (x - np.where(finite, self.obs_lo, 0.0)) / span - 1.0
-        return np.where(finite, np.clip(scaled, -1.0, 1.0), np.tanh(x))
+        scaled = 2.0 * (x - self._offset) / self._span - 1.0
+        return np.where(self._finite, np.clip(scaled, -1.0, 1.0), np.tanh(x))
 
     def decode(self, out: np.ndarray) -> Any:
         """Policy outputs in [0, 1] -> an action of the environment."""
@@ -287,6 +301,8 @@ class GymTask(Task):
         self._sensors = sensors
         for env_id in self._distinct():
             self._probe(env_id)
+            if env_id != 0:  # made again when simulated: a master never simulates
+                self._envs.pop(env_id).close()
 
     def _distinct(self) -> list[int]:
         """One instance per distinct ``gymnasium.make`` keyword table (the first of each)."""
@@ -338,12 +354,7 @@ class GymTask(Task):
                 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
                 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
                 extra = {"render_mode": "rgb_array"}
-            try:
-                env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, **extra)
-            except BadInput as exc:
-                if not kwargs:
-                    raise
-                raise BadInput(f"config key 'env_kwargs' (instance {env_id}): {exc}") from None
+            env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, env_id, **extra)
             self._envs[env_id] = env
         return env
 
@@ -409,7 +420,11 @@ class GymTask(Task):
 
         problems = []
         for env_id in self._distinct():
-            self._warn_of_clipping(env_id)
+            try:
+                self._warn_of_clipping(env_id)
+            except Exception as exc:  # the environment's code, or a breach of its spaces
+                problems.append(f"instance {env_id}: an episode raised {one_line(exc)}")
+                continue
             try:
                 with _gymnasium_warnings(self._gym, vector_reward=self._reward_space is not None):
                     check_env(self._env(env_id).unwrapped, skip_render_check=True)

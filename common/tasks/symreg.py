@@ -167,7 +167,6 @@ class SymbolicRegressionTask(Task):
         "target_depth": Field(int, 7, 1, 12, "depth of the hidden target tree"),
         "max_depth": Field(int, 12, 1, 20, "depth cap for evolved trees"),
         "vector_length": Field(int, 1000, 1, 10_000_000, "elements per training vector"),
-        "crossover_rate": Field(float, 1.0, 0.0, 1.0, "probability a pair is crossed"),
         # crowding mutates whole trees, not genes: the common key means something else here
         "mutation_rate": Field(
             float, 1.0, 0.0, 1.0, "probability each child is mutated (one node replaced)"

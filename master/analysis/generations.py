@@ -192,7 +192,9 @@ def fig7_results(
     complete pair. No complete pair at all is bad input."""
     fitted, left_out = [], []
     for label, t in tables:
-        if len(t["generation"]) < MIN_GENERATIONS:
+        if t.get("target_depth") is None:  # another crowding task than symreg
+            left_out.append(f"{label} (task {t.get('task')}: Fig. 7 is per symreg target depth)")
+        elif len(t["generation"]) < MIN_GENERATIONS:
             left_out.append(f"{label} ({len(t['generation'])} generations)")
         elif t["stopping"] not in MODES:
             left_out.append(f"{label} (stopping {t['stopping']})")

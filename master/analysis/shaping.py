@@ -736,17 +736,23 @@ def write_shaping_report(
     written: list[Path] = []
     notes: list[str] = []
     fig7: list[DepthResult] = []
-    if crowding:
+    if crowding and all(r.table.get("target_depth") is None for r in crowding):
+        tasks = ", ".join(sorted({str(r.table.get("task")) for r in crowding}))
+        notes.append(f"{tasks}: {_runs(len(crowding))}, not in Fig. 7 (per symreg target depth)")
+        if depth is not None:
+            raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
+    elif crowding:
+        tasks = ", ".join(sorted({str(r.table.get("task")) for r in crowding}))
         try:
             _, paths, fig7 = write_fig7_tables(
                 [(r.name, r.table) for r in crowding], out_dir, command, depth
             )
             written += paths
-            notes.append(f"symreg: {_runs(len(crowding))}, Fig. 7 in fig7.txt")
+            notes.append(f"{tasks}: {_runs(len(crowding))}, Fig. 7 in fig7.txt")
         except BadInput as exc:
             if depth is not None:
                 raise
-            notes.append(f"symreg: {_runs(len(crowding))} left out of Fig. 7 ({exc})")
+            notes.append(f"{tasks}: {_runs(len(crowding))} left out of Fig. 7 ({exc})")
     elif depth is not None:
         raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
     for r in results:
