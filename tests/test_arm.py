@@ -216,6 +216,7 @@ def arm_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("arm") / "both"
     args = ["run", "arm", "--preset", "tiny", "--set", "objectives=111", "--seed", "1"]
     args += ["--workers", "0", "--deterministic", "--quiet", "--stopping", "both"]
+    args += ["--set", "budget.evaluations=30"]  # 4 environments by then
     res = evo(*args, "--out", str(out))
     assert res.returncode == 0, res.stderr
     summary = json.loads((out / "summary.json").read_text())

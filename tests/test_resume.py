@@ -122,11 +122,11 @@ def test_full_disk_stops_the_run_in_one_line_and_it_resumes_after_room_is_made(
     small_filesystem,
 ):
     filler = small_filesystem / "filler"
-    filler.write_bytes(b"\0" * (1024 - 40) * 1024)  # about 40 KiB left for the run
+    filler.write_bytes(b"\0" * (1024 - 24) * 1024)  # about 24 KiB left for the run
     run_dir = small_filesystem / "run"
     # quadruped: small checkpoints (a few KiB), often, so some are written before the disk fills
     quad = ["run", "quadruped", "--preset", "tiny", "--workers", "0", "--quiet", "--seed", "2"]
-    quad += ["--set", "budget.evaluations=150", "--set", "checkpoint_s=0.1"]
+    quad += ["--set", "budget.evaluations=80", "--set", "checkpoint_s=0.1"]
     res = evo(*quad, "--out", str(run_dir), timeout=120)
     assert res.returncode == 1, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
@@ -134,7 +134,7 @@ def test_full_disk_stops_the_run_in_one_line_and_it_resumes_after_room_is_made(
     assert "No space left on device" in lines[0] and f"--resume {run_dir}" in lines[0]
     assert not list(run_dir.glob(".*.tmp"))  # no half-written file left taking the room
     filler.unlink()  # make room, then continue
-    again = evo("run", "--resume", str(run_dir), "--quiet", timeout=120)
+    again = evo("run", "--resume", str(run_dir), "--workers", "0", "--quiet", timeout=120)
     assert again.returncode == 0, again.stderr
     done = summary(run_dir)
     assert done["stop_reason"] != "failed" and done["evaluations"] > 0

@@ -6,6 +6,7 @@ import pytest
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.task_check import check_task
 from evo_iupg.master.run import build, resolve_spec
+from failing_tasks import DictGenomeTask
 from synthetic import SyntheticTask
 
 
@@ -74,17 +75,6 @@ class NotANumber(SyntheticTask):
             yield (float("nan"), 0.0)
 
 
-class DictGenome(SyntheticTask):
-    def random_genome(self, rng):
-        return {"levels": super().random_genome(rng)}
-
-    def mutate(self, genome, rng):
-        return {"levels": super().mutate(genome["levels"], rng)}
-
-    def episode(self, genome, env_id, rng):
-        return super().episode(genome["levels"], env_id, rng)
-
-
 class TooLong(SyntheticTask):
     def episode(self, genome, env_id, rng):
         while True:  # a broken task that never ends: the evaluator must refuse step t + 1
@@ -103,7 +93,7 @@ class TooLong(SyntheticTask):
         (Raises, "an episode raised FloatingPointError: the simulation diverged"),
         (TooHighInAMiddleEnvironment, "in environment 2 yielded 1.5 for objective 0: it exceeds"),
         (NotANumber, "yielded nan for objective 0: it exceeds hmax 1.0 or is not a number"),
-        (DictGenome, "encode_genome/decode_genome fail on a random genome (TypeError"),
+        (DictGenomeTask, "encode_genome/decode_genome fail on a random genome (TypeError"),
         # not blamed on the genome encoding as well
         (NondeterministicEveryTime, "other values"),
     ],
