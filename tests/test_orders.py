@@ -30,7 +30,9 @@ TASKS = [
     # its tiny evaluations are the slowest: 30 already grow 6 environments
     ("arm", {"objectives": "111", "budget.evaluations": 30}),
 ]
-SEEDS = {"arm": 1}  # a seed whose 30 evaluations stop some, under both dominance rules
+# seeds whose runs stop some under both dominance rules, and cheaply: quadruped 11 conquers
+# all 12 environments in 73 evaluations (6060 steps; seed 0 simulates 17070 in its 80)
+SEEDS = {"arm": 1, "quadruped": 11}
 ALL = (*ORDER_NAMES, "hindsight", "floor")
 
 
@@ -117,7 +119,7 @@ def test_hindsight_is_no_worse_than_any_order_and_the_floor_no_worse_than_hindsi
 def test_the_report_prints_orders_efficiency_and_the_pruner_table(tmp_path):
     from evo_iupg.master.report import write_report
 
-    run(tmp_path, "quadruped", {}, "none", "none")
+    run(tmp_path, "quadruped", {}, "none", "none", SEEDS["quadruped"])
     write_report(tmp_path / "none", tmp_path / "r")
     text = (tmp_path / "r" / "summary.txt").read_text()
     summary = json.loads((tmp_path / "none" / "summary.json").read_text())
