@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from evo_iupg.common.core.bound import fitness
 from evo_iupg.common.core.counterfactual import FLOOR, HINDSIGHT
+from evo_iupg.common.core.errors import RunFailed
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Result, Stopping
 from evo_iupg.common.core.ordering import (
@@ -185,6 +186,13 @@ class DeterministicCrowding(Search):
         c.account(len(job.envs), result)
         ind.values.update(result.values)
         ind.outputs.update(result.extras)
+        missing = [env for env in result.values if result.extras.get(env) is None]
+        if result.stopped is None and missing:
+            # the distance that pairs children with parents compares these outputs
+            raise RunFailed(
+                f"task {self.task.name}: its episode on point {missing[0]} returned no outputs, "
+                "which deterministic crowding's distance compares (evo check reports it)"
+            )
         if result.stopped is not None:
             c.stopped_evaluations += 1
             ind.stopped = True

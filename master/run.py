@@ -18,10 +18,11 @@ from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
+from evo_iupg.common.transport.wire import decode, encode
 from evo_iupg.master.crowding import DeterministicCrowding
 from evo_iupg.master.pareto_ga import ParetoShapingGA
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.rundir import RunDir, read_checkpoint
+from evo_iupg.master.rundir import RunDir, json_default, read_checkpoint
 from evo_iupg.master.search import Budget, Search
 
 
@@ -149,15 +150,19 @@ def checked_task(spec: RunSpec) -> Task:
     would refuse (BadInput), found without building the population, so that a campaign
     can check its whole plan before it runs anything."""
     task = load_task_class(spec.task_name)(spec.config)
-    _check_genome_encoding(task, spec.task_name)
-    if task.algorithm == "crowding":
-        if int(spec.config["population"]) % 2:
-            raise BadInput("config key 'population': deterministic crowding needs an even size")
-        if not isinstance(task, CrowdingTask):
-            raise BadInput(f"task {spec.task_name}: crowding needs crossover and distance")
-        _check_crowding_task(task, spec.task_name)
-    elif task.algorithm != "pareto":
-        raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
+    try:
+        _check_genome_encoding(task, spec.task_name)
+        if task.algorithm == "crowding":
+            if int(spec.config["population"]) % 2:
+                raise BadInput("config key 'population': deterministic crowding needs an even size")
+            if not isinstance(task, CrowdingTask):
+                raise BadInput(f"task {spec.task_name}: crowding needs crossover and distance")
+            _check_crowding_task(task, spec.task_name)
+        elif task.algorithm != "pareto":
+            raise BadInput(f"task {spec.task_name}: unknown algorithm {task.algorithm!r}")
+    except BaseException:
+        task.close()  # a campaign checking its plan goes on to the next run
+        raise
     return task
 
 
@@ -166,9 +171,10 @@ def _check_genome_encoding(task: Task, name: str) -> None:
     task whose genomes cannot be encoded would fail there, after the run (its own generator:
     the run's is untouched)."""
     try:
-        genome = task.random_genome(np.random.default_rng(0))
-        json.dumps(task.encode_genome(genome))
-        task.decode_genome(task.encode_genome(genome))
+        encoded = task.encode_genome(task.random_genome(np.random.default_rng(0)))
+        json.dumps(encoded, default=json_default)  # as best.json and the log write it
+        _, body = decode(encode("jobs", "check", {"genome": encoded}), "check")  # as jobs travel
+        task.decode_genome(body["genome"])
     except Exception as exc:
         raise BadInput(
             f"task {name}: a random genome cannot be encoded ({one_line(exc)}); a genome that "

@@ -43,7 +43,7 @@ def atomic_write_json(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2, sort_keys=True, default=_jsonable)
+            json.dump(data, fh, indent=2, sort_keys=True, default=json_default)
             fh.flush()
             os.fsync(fh.fileno())
     except OSError:
@@ -57,7 +57,8 @@ EVALUATION_MARK = b'"type":"evaluation"'
 _EVENT_LINE = orjson.OPT_SORT_KEYS | orjson.OPT_NON_STR_KEYS | orjson.OPT_APPEND_NEWLINE
 
 
-def _jsonable(value: Any) -> Any:
+def json_default(value: Any) -> Any:
+    """What the run directory's JSON files make of numpy values, tuples and sets."""
     if hasattr(value, "tolist"):
         return value.tolist()
     if isinstance(value, set | tuple):
@@ -126,8 +127,9 @@ class RunDir:
     def log(self, events: list[dict[str, Any]]) -> None:
         with self._writing(EVENTS) as ok:
             if ok:
+                write, options = self._events.write, _EVENT_LINE
                 for event in events:
-                    self._events.write(orjson.dumps(event, default=_jsonable, option=_EVENT_LINE))
+                    write(orjson.dumps(event, default=json_default, option=options))
 
     def flush(self) -> None:
         with self._writing(EVENTS) as ok:

@@ -79,3 +79,13 @@ class TraceTask(Task):
 
     def episode(self, genome: Any, env_id: int, rng: np.random.Generator) -> Episode:
         yield from (tuple(h) for h in self.traces[env_id])
+
+
+class ArrayEncodedTask(SyntheticTask):
+    """Genomes encoded as float32 arrays: the wire and best.json take numpy values."""
+
+    def encode_genome(self, genome: Any) -> Any:
+        return np.asarray(genome, dtype=np.float32)
+
+    def decode_genome(self, data: Any) -> Any:
+        return np.asarray(data, dtype=np.float64)

@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 import pytest
-from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.errors import BadInput, RunFailed
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.task import load_task_class
 from evo_iupg.common.tasks.symreg import ADD, CONST, COS, SIN, SymbolicRegressionTask, Tree, X, grow
@@ -136,3 +136,10 @@ def test_replay_of_a_crowding_run_checks_every_point_of_its_best(tmp_path):
     result = replay(out, None, None, None)
     assert sorted(result.logged) == list(range(len(result.logged))) and len(result.logged) > 3
     assert result.reproduced and result.values == result.logged
+
+
+def test_a_crowding_run_whose_episodes_return_no_outputs_ends_in_one_line(tmp_path):
+    spec = resolve_spec("failing_tasks:NoOutputsCrowding", "tiny", "both", None, {}, 1)
+    with pytest.raises(RunFailed, match=r"on point \d+ returned no outputs, which deterministic"):
+        run_serial(spec, tmp_path / "run", show_progress=False)
+    assert (tmp_path / "run" / "summary.json").exists()

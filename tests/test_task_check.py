@@ -124,3 +124,6 @@ def test_a_task_whose_genomes_cannot_be_encoded_is_refused_before_the_run():
     # else it fails where a genome is first encoded: a worker's job, or best.json at the end
     with pytest.raises(BadInput, match=r"a random genome cannot be encoded .*encode_genome"):
         build(resolve_spec("failing_tasks:DictGenomeTask", "tiny", "both", None, {}, 1))
+    # numpy values are what the wire and the run directory take: accepted
+    task, _ = build(resolve_spec("synthetic:ArrayEncodedTask", "tiny", "both", None, {}, 1))
+    task.close()
