@@ -7,6 +7,7 @@ Resolution order (later wins): field defaults (the paper's values) < preset < co
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import tomllib
@@ -210,7 +211,9 @@ def resolve(
     for layer in [presets[preset], *layers]:
         for key, raw in layer.items():
             if key not in fields:
-                raise BadInput(f"unknown config key '{key}'")
+                near = difflib.get_close_matches(key, list(fields), n=1)
+                hint = f"did you mean '{near[0]}'?" if near else "evo config <task> lists the keys"
+                raise BadInput(f"unknown config key '{key}' ({hint})")
             config[key] = fields[key].parse(key, raw)
     return config
 
