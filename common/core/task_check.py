@@ -48,7 +48,8 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
             child = task.mutate(genome, rng)
             if child is genome:
                 problems.append("mutate must return a new genome, not modify its argument")
-            problems += _check_encoding(task, genome)
+            decoded, encoding = _decoded(task, genome)
+            problems += encoding
             firsts = {}
             for env in envs:
                 try:
@@ -64,7 +65,9 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
                     problems.append(f"env {env}: an episode raised {one_line(exc)}")
             for env in dict.fromkeys((envs[0], envs[-1])):
                 if env in firsts:
-                    problems += _check_repeat(task, genome, env, seed, g, rng, envs, firsts[env])
+                    problems += _check_repeat(
+                        task, genome, decoded, env, seed, g, rng, envs, firsts[env]
+                    )
         try:
             problems += task.own_checks()
         except Exception as exc:
@@ -74,15 +77,15 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
     return list(dict.fromkeys(problems))  # each problem once, in the order found
 
 
-def _check_encoding(task: Task, genome: Any) -> list[str]:
+def _decoded(task: Task, genome: Any) -> tuple[Any, list[str]]:
+    """The genome after an encoding round trip (None if it fails) and the problem found."""
     try:
-        task.decode_genome(task.encode_genome(genome))
+        return task.decode_genome(task.encode_genome(genome)), []
     except Exception as exc:
-        return [
+        return None, [
             f"encode_genome/decode_genome fail on a random genome ({one_line(exc)}): a genome "
             "that is not an array of numbers needs its own encode_genome and decode_genome"
         ]
-    return []
 
 
 def _bounded_episode(task: Task, genome: Any, env: int, seed: int, g: int) -> tuple[list, Any]:
@@ -95,6 +98,7 @@ def _bounded_episode(task: Task, genome: Any, env: int, seed: int, g: int) -> tu
 def _check_repeat(
     task: Task,
     genome: Any,
+    decoded: Any,
     env: int,
     seed: int,
     g: int,
@@ -102,7 +106,8 @@ def _check_repeat(
     envs: list[int],
     first_run: tuple[list, Any],
 ) -> list[str]:
-    """The same episode again after another one, and after an encoding round trip."""
+    """The same episode again after another one, and of the genome after an encoding round
+    trip (``decoded``)."""
     first, extra = first_run
     problems: list[str] = []
     try:
@@ -116,9 +121,7 @@ def _check_repeat(
             problems.append(f"env {env}: the same genome gave other episode extras")
     except Exception as exc:
         return [*problems, f"env {env}: a repeated episode raised {one_line(exc)}"]
-    try:
-        decoded = task.decode_genome(task.encode_genome(genome))
-    except Exception:  # _check_encoding reports it
+    if decoded is None:  # _decoded reported it
         return problems
     if run_one(task, decoded, env, seed, g)[0] != first:
         problems.append("a genome does not survive encode_genome/decode_genome")

@@ -736,13 +736,8 @@ def write_shaping_report(
     written: list[Path] = []
     notes: list[str] = []
     fig7: list[DepthResult] = []
-    if crowding and all(r.table.get("target_depth") is None for r in crowding):
-        tasks = ", ".join(sorted({str(r.table.get("task")) for r in crowding}))
-        notes.append(f"{tasks}: {_runs(len(crowding))}, not in Fig. 7 (per symreg target depth)")
-        if depth is not None:
-            raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
-    elif crowding:
-        tasks = ", ".join(sorted({str(r.table.get("task")) for r in crowding}))
+    tasks = ", ".join(sorted({str(r.table.get("task")) for r in crowding}))
+    if any(r.table.get("target_depth") is not None for r in crowding):
         try:
             _, paths, fig7 = write_fig7_tables(
                 [(r.name, r.table) for r in crowding], out_dir, command, depth
@@ -755,6 +750,8 @@ def write_shaping_report(
             notes.append(f"{tasks}: {_runs(len(crowding))} left out of Fig. 7 ({exc})")
     elif depth is not None:
         raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
+    elif crowding:  # crowding tasks other than symreg: Fig. 7 is per target depth
+        notes.append(f"{tasks}: {_runs(len(crowding))}, not in Fig. 7 (per symreg target depth)")
     for r in results:
         if r.curves:  # a task whose runs conquered nothing has no Fig. 5
             written += _save(draw_fig5(r), out_dir, f"fig5-{r.slug}")
