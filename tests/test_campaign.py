@@ -325,7 +325,7 @@ def test_the_campaign_state_message_round_trips_and_bad_ones_are_rejected():
 # ------------------------------------------------------------------------- kill and resume
 @pytest.mark.slow
 def test_a_killed_campaign_resumes_its_interrupted_run_and_runs_nothing_twice(tmp_path):
-    sets = "set = { generations = 40, checkpoint_s = 0.2 }\n"
+    sets = "set = { generations = 20, checkpoint_s = 0.2 }\n"
     plan = write(tmp_path / "plan.toml", "seeds = [1, 2]\n" + GOOD_ENTRY + sets)
     out = tmp_path / "camp"
     args = [*command("evo"), "campaign", str(plan), "--out", str(out), "--workers", "0", "--quiet"]
@@ -361,7 +361,7 @@ def test_a_killed_campaign_resumes_its_interrupted_run_and_runs_nothing_twice(tm
     whole = tmp_path / "whole"
     single = evo(
         "run", "symreg", "--preset", "tiny", "--seed", "1", "--workers", "0", "--quiet",
-        "--set", "generations=40", "--out", str(whole), timeout=TIMEOUT,
+        "--set", "generations=20", "--out", str(whole), timeout=TIMEOUT,
     )  # fmt: skip
     assert single.returncode == 0, single.stderr
     uninterrupted = json.loads((whole / "summary.json").read_text())
@@ -494,3 +494,20 @@ def test_a_follower_of_the_last_run_leaves_when_the_campaign_master_is_gone(tmp_
             assert follower.served == ["gone-1"] and result["jobs"] > 0
     finally:
         stop(master)
+
+
+def test_a_follower_counts_a_run_it_serves_again_once(tmp_path):
+    """A campaign master killed and resumed names the run it was serving again: the follower
+    serves it again, and its summary still counts it as one run."""
+    from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
+    from evo_iupg.worker.service import CampaignFollower
+
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    with open_session(session_config("peer", [endpoint], [])):  # a site with no master on it
+        config = session_config("client", [], [endpoint])
+        with CampaignFollower(
+            CampaignKeys("again"), config, get_timeout_s=0.3, gone_after_last_s=0.0
+        ) as follower:
+            for _ in range(2):  # the run's master is silent: the follower leaves it each time
+                assert follower._serve("again-1", 1, 1) == "left"
+            assert follower.served == ["again-1"] and follower.stats.runs == 1

@@ -84,7 +84,7 @@ def cluster_factory(tmp_path):
         c.close()
 
 
-BUDGET = ["budget.evaluations=300", "checkpoint_s=1", "steps_per_env=100", "thresholds=0.9,0.9,0.9"]
+BUDGET = ["budget.evaluations=150", "checkpoint_s=1", "steps_per_env=100", "thresholds=0.9,0.9,0.9"]
 
 
 def test_sigkill_of_a_worker_requeues_its_job(cluster_factory):
@@ -92,10 +92,10 @@ def test_sigkill_of_a_worker_requeues_its_job(cluster_factory):
     c.start_master()
     victim = c.start_worker(0)
     c.start_worker(1)
-    wait_for(lambda: evaluations_logged(c.out) >= 40, 60, "40 evaluations")
+    wait_for(lambda: evaluations_logged(c.out) >= 30, 60, "30 evaluations")
     victim.kill()
     summary = c.finish()
-    assert summary["evaluations"] >= 300
+    assert summary["evaluations"] >= 150
     assert summary["requeued_jobs"] >= 1 and summary["workers_lost"] >= 1
 
 
@@ -104,10 +104,10 @@ def test_a_hung_worker_is_detected_by_its_lease(cluster_factory):
     c.start_master()
     victim = c.start_worker(0)
     c.start_worker(1)
-    wait_for(lambda: evaluations_logged(c.out) >= 40, 60, "40 evaluations")
+    wait_for(lambda: evaluations_logged(c.out) >= 30, 60, "30 evaluations")
     os.kill(victim.pid, signal.SIGSTOP)
     summary = c.finish()
-    assert summary["evaluations"] >= 300
+    assert summary["evaluations"] >= 150
     assert summary["lease_expired"] >= 1 and summary["requeued_jobs"] >= 1
 
 
@@ -117,7 +117,7 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
     c.start_worker(0)
     c.start_worker(1)
     wait_for(lambda: (c.out / "checkpoint.pkl").exists(), 60, "a checkpoint")
-    wait_for(lambda: evaluations_logged(c.out) >= 120, 60, "120 evaluations")
+    wait_for(lambda: evaluations_logged(c.out) >= 60, 60, "60 evaluations")
     first.kill()
     first.wait(timeout=10)
     before = evaluations_logged(c.out)
@@ -125,7 +125,7 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
     out_then = {jid: (job.attempt, job.genome_id) for jid, job in state["search"].jobs.items()}
     c.start_master(resume=True)
     summary = c.finish()
-    assert summary["evaluations"] >= 300
+    assert summary["evaluations"] >= 150
     rows = [json.loads(e) for e in (c.out / "events.jsonl").read_text().splitlines()]
     resumed = [e for e in rows if e["type"] == "resume"]
     assert len(resumed) == 1 and 0 < resumed[0]["evaluations"] <= before

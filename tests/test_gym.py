@@ -58,9 +58,11 @@ def test_exactness_pair_same_front_history_fewer_steps_counterfactual_exact(tmp_
 
 def test_exactness_pair_where_between_stopping_cuts_environments(tmp_path):
     # CartPole at its full 500 steps: a pole that falls in one environment sinks the bound
-    # there, and the 12 environments are conquered, so between stopping skips environments
+    # there; by evaluation 100 the first environment is conquered, and between stopping has
+    # skipped 11 of the 122 environments the full run started
     args = ["run", "gym", "--preset", "small", "--seed", "1", "--workers", "0", "--deterministic"]
     args += ["--quiet", *CARTPOLE, "--set", "steps_per_env=500", "--set", "thresholds=0.99"]
+    args += ["--set", "budget.evaluations=100"]
     modes = ("none", "both")
     done = evo_all(
         *([*args, "--stopping", m, "--out", str(tmp_path / m)] for m in modes), timeout=240

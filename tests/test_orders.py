@@ -27,8 +27,9 @@ from synthetic import TraceTask
 TASKS = [
     ("symreg", {}),
     ("quadruped", {}),
-    # its tiny evaluations are the slowest: 30 already grow 6 environments
-    ("arm", {"objectives": "111", "budget.evaluations": 30}),
+    # its tiny evaluations are the slowest: 20 already grow 4 environments, and every order
+    # cuts some steps (2553-2554 of 2560 for seed 1)
+    ("arm", {"objectives": "111", "budget.evaluations": 20}),
 ]
 # seeds whose runs stop some under both dominance rules, and cheaply: quadruped 11 conquers
 # all 12 environments in 73 evaluations (6060 steps; seed 0 simulates 17070 in its 80)

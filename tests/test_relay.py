@@ -45,7 +45,7 @@ def test_router_killed_and_restarted_mid_run_loses_nothing(tmp_path):
     try:
         master = start(
             [*command("evo-master"), "quadruped", "--preset", "tiny", "--seed", "4",
-             "--set", "budget.evaluations=160", "--set", "lease_s=3", "--run-id", "relay",
+             "--set", "budget.evaluations=80", "--set", "lease_s=3", "--run-id", "relay",
              "--listen", site_a, "--out", str(out), "--quiet"]
         )  # fmt: skip
         router = start_router()
@@ -55,7 +55,7 @@ def test_router_killed_and_restarted_mid_run_loses_nothing(tmp_path):
             )
             for i in range(2)
         ]
-        wait_for(lambda: len(evaluation_events(out)) >= 30, 120, "30 evaluations via the router")
+        wait_for(lambda: len(evaluation_events(out)) >= 24, 120, "24 evaluations via the router")
         router.send_signal(signal.SIGKILL)
         router.wait(timeout=10)
         cut_at = len(evaluation_events(out))

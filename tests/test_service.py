@@ -12,6 +12,7 @@ from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, open_session, session_config
 from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode
 from evo_iupg.master import service
+from evo_iupg.worker import service as worker_service
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.rundir import read_events
@@ -148,14 +149,19 @@ def test_more_workers_than_the_population_keeps_busy_finish_the_run_and_it_is_sa
     assert len(said) == 1 and said[0]["workers"] > said[0]["jobs_out"]
 
 
-def test_cheap_jobs_results_travel_one_message_per_batch(tmp_path):
+def test_cheap_jobs_results_travel_one_message_per_batch(tmp_path, monkeypatch):
     """A worker holding a batch of cheap jobs sends their results together (one put, one
     decode at the master); with batches of one, every job is its own message."""
+    # a batch's worth of work is 1 s here: no batch of these jobs outlasts it, however loaded
+    # the machine, so none has its results split in two messages by the clock
+    monkeypatch.setattr(worker_service, "BATCH_S", 1.0)
     summary, workers = serve(tmp_path / "a", {"budget.evaluations": "150", "threshold": "0.99"})
     assert summary["evaluations"] == 150 and summary["dropped_messages"] == 0
     jobs = sum(w.stats.jobs for w in workers)
     messages = sum(w.stats.result_messages for w in workers)
-    assert 0 < messages < jobs / 2, (messages, jobs)
+    batches = sum(w.stats.job_batches for w in workers)
+    assert messages == batches < jobs, (messages, batches, jobs)
+    monkeypatch.undo()
     summary, workers = serve(
         tmp_path / "b", {"budget.evaluations": "60", "threshold": "0.99"}, max_batch=1
     )

@@ -66,6 +66,7 @@ class WorkerStats:
     started: float = 0.0
     failed_jobs: int = 0
     result_messages: int = 0  # one per batch of cheap jobs, one per job otherwise
+    job_batches: int = 0  # replies from the master that held jobs
     first_job: float = 0.0  # perf_counter when the first job started evaluating
     last_job: float = 0.0  # ... and when the last one finished
     #: seconds each job was waited for: from being ready for it to holding it (0 for the
@@ -262,6 +263,7 @@ class Worker:
                 self.ended = "done"
                 return self.stats.jobs
             jobs = self._jobs_of(body)
+            self.stats.job_batches += bool(jobs)
             waited = time.perf_counter() - ready
             last = bool(max_jobs) and self.stats.jobs + len(jobs) >= max_jobs
             if self.prefetch and not last:
@@ -420,6 +422,7 @@ class FollowStats(WorkerStats):
         self.busy_s += run.busy_s
         self.failed_jobs += run.failed_jobs
         self.result_messages += run.result_messages
+        self.job_batches += run.job_batches
         if run.first_job and (not self.first_job or run.first_job < self.first_job):
             self.first_job = run.first_job
         self.last_job = max(self.last_job, run.last_job)
@@ -561,8 +564,9 @@ class CampaignFollower:
             max_batch=self.max_batch,
             session=self.session,
         )
-        self.stats.runs += 1
-        self.served.append(run_id)
+        if run_id not in self.served:  # a restarted campaign master names its run again
+            self.stats.runs += 1
+            self.served.append(run_id)
         self._served_last = position >= total
         try:
             worker.run(leave=leave)
