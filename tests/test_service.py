@@ -12,11 +12,11 @@ from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, open_session, session_config
 from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode
 from evo_iupg.master import service
-from evo_iupg.worker import service as worker_service
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.rundir import read_events
 from evo_iupg.master.service import MasterService
+from evo_iupg.worker import service as worker_service
 from evo_iupg.worker.service import MAX_BATCH, Worker
 from harness import drive
 
