@@ -315,6 +315,14 @@ class DeterministicCrowding(Search):
         for slot, ind in enumerate(self.population):
             self._enqueue("member", slot, ind, (point,), None)
 
+    def progress(self) -> float:
+        """Generations done, the one under way counted by the share of its jobs told: first
+        the members on its new point (the first generation: on the initial points), then its
+        children; each is one job per member."""
+        told = 1.0 - self._outstanding / len(self.population)
+        half = 0.5 + 0.5 * told if self.phase == "children" else 0.5 * told
+        return min(len(self.milestones) + half, float(self.generations))
+
     def best_individual(self) -> Individual:
         return max(self.population, key=lambda ind: ind.fitness)
 

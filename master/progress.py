@@ -74,7 +74,9 @@ def snapshot(search: Any, title: str, workers_alive: int | None = None) -> Snaps
     if search.milestones_key == "generations":  # deterministic crowding
         total = int(search.generations)
         generations = (len(search.milestones), total)
-        limits["generations"] = (float(len(search.milestones)), float(total))
+        # the generation under way counts too: a budget that is barely used (the CPU's) is
+        # not shown as binding until the first generation is done
+        limits["generations"] = (search.progress(), float(total))
     else:  # the Pareto GA: environments conquered of all
         conquered = (len(search.milestones), len(search.all_envs))
         training_set = len(search.training_set)

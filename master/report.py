@@ -10,8 +10,9 @@ Pareto-GA figure is "evaluations so far", counting evaluation events only) or pe
   (c) environments started per genome, grey: the training-set size (what every genome starts
   without between stopping), (d) steps per genome, grey: the started environments run in full
   (without within stopping); dashed vertical lines mark shaping events.
-- Crowding runs (``generation`` events) get ``symreg.png``/``symreg.svg``: best and mean error
-  per generation and the cumulative cost in steps and CPU seconds.
+- Crowding runs (``generation`` events), whatever their task, get
+  ``generations.png``/``generations.svg``: best and mean error per generation and the
+  cumulative cost in steps and CPU seconds.
 - Every run gets ``summary.txt``.
 
 Figures are drawn with matplotlib's object-oriented API on Agg canvases (no pyplot, no window).
@@ -453,7 +454,7 @@ def draw_fig3(series: Fig3Series, title: str) -> Any:
     return fig
 
 
-def draw_symreg(gens: dict[str, np.ndarray], title: str) -> Any:
+def draw_generations(gens: dict[str, np.ndarray], title: str) -> Any:
     from matplotlib.ticker import MaxNLocator
 
     fig = _new_figure(6.0)
@@ -508,7 +509,7 @@ def write_report(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
         written += _save(draw_fig3(series, _title(run)), out, "fig3")
     gens = generation_series(run.events)
     if len(gens["generation"]):
-        written += _save(draw_symreg(gens, _title(run)), out, "symreg")
+        written += _save(draw_generations(gens, _title(run)), out, "generations")
     text = out / "summary.txt"
     text.write_text(summary_text(run), encoding="utf-8")
     written.append(text)

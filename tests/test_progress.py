@@ -13,6 +13,7 @@ import time
 
 import pytest
 from cli_runner import command, evo
+from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.master.progress import (
     PANEL_WIDTH,
     Snapshot,
@@ -129,10 +130,24 @@ def test_snapshot_of_real_searches_finds_their_limits_and_progress():
     assert s.limits["evaluations"] == (0.0, 80.0)
     assert s.conquered == (0, 4) and s.training_set == 1 and s.generations is None
     assert s.workers_alive == 4
-    _, crowding = build(resolve_spec("symreg", "tiny", "both", None, {}, seed=1))
+    spec = resolve_spec("symreg", "tiny", "both", None, {"budget.cpu_s": "3600"}, seed=1)
+    task, crowding = build(spec)
     c = snapshot(crowding, "t")
     assert c.generations == (0, 6) and c.conquered is None
     assert c.limits["generations"] == (0.0, 6.0)
+    # the first generation under way: half its members evaluated is a quarter of it done,
+    # and the generations, not the CPU budget (a few ms of 3600 s), are the binding limit
+    population = len(crowding.population)
+    for _ in range(population // 2):
+        crowding.tell(evaluate(task, crowding.ask(), 1, spec.stopping))
+    c = snapshot(crowding, "t")
+    assert c.generations == (0, 6) and c.limits["generations"] == (0.25, 6.0)
+    assert binding_limit(c)[0] == "generations"
+    while len(crowding.milestones) < 1:  # its members, then its children
+        crowding.tell(evaluate(task, crowding.ask(), 1, spec.stopping))
+    assert snapshot(crowding, "t").limits["generations"] == (1.0, 6.0)
+    assert crowding.counters.evaluations == 2 * population
+    task.close()
 
 
 # ------------------------------------------------------------------- evo run

@@ -98,13 +98,13 @@ def test_pareto_series_agree_with_the_summary(pareto_run):
     assert np.all(series.envs[np.isfinite(series.envs)] <= series.training_set_size + 1e-12)
 
 
-def test_symreg_run_gets_its_figure(symreg_run, tmp_path):
+def test_a_crowding_run_gets_its_generations_figure(symreg_run, tmp_path):
     run_dir, summary = symreg_run
     out = tmp_path / "elsewhere"
     paths = write_report(run_dir, out)
-    assert [p.name for p in paths] == ["symreg.png", "symreg.svg", "summary.txt"]
+    assert [p.name for p in paths] == ["generations.png", "generations.svg", "summary.txt"]
     assert all(p.parent == out for p in paths)
-    assert_images(paths, "symreg")
+    assert_images(paths, "generations")
     text = (out / "summary.txt").read_text(encoding="utf-8")
     assert "stop_reason: generations" in text
     assert f"evaluations: {summary['evaluations']} " in text
