@@ -8,7 +8,8 @@
     python bench/dispatch.py        # prints the table of docs/performance.md
     python bench/dispatch.py --scale 2 8 16 32 64    # throughput against the number of workers
     python bench/dispatch.py --scale 2 --kinds trivial --stopping both --split
-        # ... and where the master's main thread spends its CPU per job
+        # ... where the master's main thread spends its CPU per job, and each worker's CPU
+        # per job after its start-up
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))  # the trivial task
 WORKER_LINE = re.compile(r"(\d+) jobs, busy ([\d.]+) s of ([\d.]+) s between")
 WAIT_LINE = re.compile(r"waited for a job p50 ([\d.]+) ms p99 ([\d.]+) ms")
+CPU_LINE = re.compile(r"CPU ([\d.]+) s \(([\d.]+) s before its first job\)")
 
 
 @contextlib.contextmanager
@@ -121,8 +123,11 @@ def run(
     all_in = max(first_of.values())
     steady = [e for e in evals if e["master_wall_s"] >= all_in]
     steady_span = steady[-1]["master_wall_s"] - all_in if len(steady) > 1 else 0.0
-    stats, waits = [], []
+    stats, waits, cpus = [], [], []
     for out in outs:
+        c = CPU_LINE.search(out)
+        if c:
+            cpus.append((float(c[1]), float(c[2])))
         m = WORKER_LINE.search(out)
         if m:
             stats.append({"jobs": int(m[1]), "busy_s": float(m[2]), "active_s": float(m[3])})
@@ -140,6 +145,11 @@ def run(
         "master_cpu_ms_per_job": 1e3 * master_cpu_s / max(1, summary["evaluations"]),
         # the workers' CPU includes their start-up (imports, session), which 64 of them pay
         "workers_cpu_ms_per_job": 1e3 * workers_cpu_s / max(1, summary["evaluations"]),
+        # ... and without it: each worker's CPU from its first job on
+        "workers_cpu_ms_per_job_after_start": 1e3
+        * sum(total - before for total, before in cpus)
+        / max(1, summary["evaluations"]),
+        "worker_start_cpu_s": [before for _, before in cpus],
         "cores_busy": (master_cpu_s + workers_cpu_s) / wall_s,
         "peak_jobs_out": summary.get("peak_jobs_out"),
         "wait_p50_ms": sorted(p50 for p50, _ in waits)[len(waits) // 2] if waits else None,
@@ -198,6 +208,13 @@ def scale(
                 print(
                     f"  master main thread per job: {us['all']:.0f} us = ask {us['ask']:.0f} + "
                     f"tell {us['tell']:.0f} + the rest {rest:.0f} (wire, event log, loop)",
+                    flush=True,
+                )
+                starts = r["worker_start_cpu_s"]
+                print(
+                    f"  workers per job after their start-up: "
+                    f"{1e3 * r['workers_cpu_ms_per_job_after_start']:.0f} us of CPU; start-up "
+                    f"{min(starts, default=0):.2f}-{max(starts, default=0):.2f} s each",
                     flush=True,
                 )
 

@@ -404,7 +404,9 @@ def worker(
             f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
             f"waited for a job p50 {1e3 * p50:.3f} ms p99 {1e3 * p99:.3f} ms, "
             f"dropped messages {w.stats.dropped_messages}, "
-            f"result messages {w.stats.result_messages}"
+            f"result messages {w.stats.result_messages}, "
+            f"CPU {time.process_time():.3f} s ({w.stats.cpu_before_first_job:.3f} s before "
+            "its first job)"
         )
 
 

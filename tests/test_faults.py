@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 from pathlib import Path
@@ -138,8 +139,11 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
     assert sum(e["type"] == "evaluation" for e in rows) == summary["evaluations"]
     # workers reconnected by themselves and were told the run is over
     for w in c.workers:
-        w.wait(timeout=30)
+        out, _ = w.communicate(timeout=30)
         assert w.returncode == 0
+        # their last line: the CPU they spent, and how much of it went on start-up
+        cpu = re.search(rb"CPU ([\d.]+) s \(([\d.]+) s before its first job\)", out)
+        assert cpu and 0 < float(cpu[2]) < float(cpu[1]), out[-300:]
 
 
 def test_embedded_runs_end_with_a_summary_and_symreg_matches_serial(tmp_path):

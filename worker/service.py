@@ -68,6 +68,8 @@ class WorkerStats:
     result_messages: int = 0  # one per batch of cheap jobs, one per job otherwise
     job_batches: int = 0  # replies from the master that held jobs
     first_job: float = 0.0  # perf_counter when the first job started evaluating
+    #: the process's CPU seconds (every thread's) then: its start-up, imports and session
+    cpu_before_first_job: float = 0.0
     last_job: float = 0.0  # ... and when the last one finished
     #: seconds each job was waited for: from being ready for it to holding it (0 for the
     #: later jobs of a batch, and when the prefetched reply was already there)
@@ -366,6 +368,7 @@ class Worker:
         self._mean_eval_s = t1 - t0 if m == 0.0 else m + 0.05 * (t1 - t0 - m)
         if self.stats.first_job == 0.0:
             self.stats.first_job = t0
+            self.stats.cpu_before_first_job = time.process_time()  # read once per run
         self.stats.last_job = t1
         return result
 
