@@ -68,6 +68,18 @@ def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
     return spec
 
 
+#: what an interrupted command has written, said after "interrupted": a run's checkpoint and
+#: summary, except for the commands that keep no run (a worker, a router), which clear it
+_WRITTEN_WHEN_INTERRUPTED = {
+    "full": " (checkpoint and summary written)",
+    "any": " (summary written)",
+}
+
+
+def _keeps_no_run() -> None:
+    _WRITTEN_WHEN_INTERRUPTED.update(full="", any="")
+
+
 def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
     """Run ``app``: bad input is one line on stderr and exit code 2, any other escaping
     exception one line and exit code 1; tracebacks only with ``EVO_DEBUG=1``."""
@@ -93,7 +105,7 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         print(f"{prog}: interrupted", file=sys.stderr)
         return _interrupted()
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted (summary written)", file=sys.stderr)
+        print(f"{prog}: interrupted{_WRITTEN_WHEN_INTERRUPTED['any']}", file=sys.stderr)
         return _interrupted()
     except OSError as exc:  # a path the user gave that the checks where it entered missed
         if debugging():
@@ -111,7 +123,7 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         return EXIT_INTERNAL
     if isinstance(code, int) and not isinstance(code, bool):
         if code == EXIT_INTERRUPTED:
-            print(f"{prog}: interrupted (checkpoint and summary written)", file=sys.stderr)
+            print(f"{prog}: interrupted{_WRITTEN_WHEN_INTERRUPTED['full']}", file=sys.stderr)
             return _interrupted()
         return code
     return 0
@@ -375,6 +387,8 @@ def worker(
     logging.basicConfig(
         level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s"
     )
+    _keeps_no_run()
+    _sigterm_interrupts()  # docker stop or systemd: the worker says what it did, as on Ctrl-C
     if campaign is not None and run_id is not None:
         raise BadInput("give --run-id (one run) or --campaign (its runs in turn), not both")
     config = session_config(
@@ -396,18 +410,26 @@ def worker(
         return
     keys = Keys(run_id or "default")
     with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch, **batching) as w:
-        jobs = w.run()
-        wall = time.perf_counter() - w.stats.started
-        p50, p99 = w.stats.wait_percentiles()
-        print(
-            f"worker {w.worker_id}: {jobs} jobs, busy {w.stats.busy_s:.3f} s of "
-            f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
-            f"waited for a job p50 {1e3 * p50:.3f} ms p99 {1e3 * p99:.3f} ms, "
-            f"dropped messages {w.stats.dropped_messages}, "
-            f"result messages {w.stats.result_messages}, "
-            f"CPU {time.process_time():.3f} s ({w.stats.cpu_before_first_job:.3f} s before "
-            "its first job)"
-        )
+        try:
+            w.run()
+        finally:  # on Ctrl-C and SIGTERM too: what it did is its only record
+            wall = time.perf_counter() - w.stats.started
+            p50, p99 = w.stats.wait_percentiles()
+            print(
+                f"worker {w.worker_id}: {w.stats.jobs} jobs, busy {w.stats.busy_s:.3f} s of "
+                f"{w.stats.active_s:.3f} s between first and last job ({wall:.1f} s up), "
+                f"waited for a job p50 {1e3 * p50:.3f} ms p99 {1e3 * p99:.3f} ms, "
+                f"dropped messages {w.stats.dropped_messages}, "
+                f"result messages {w.stats.result_messages}, "
+                f"CPU {time.process_time():.3f} s ({w.stats.cpu_before_first_job:.3f} s before "
+                "its first job)",
+                flush=True,
+            )
+        if w.ended == "idle" and not w.joined:  # reached the network, never a master
+            raise BadInput(
+                f"no master answered for run {keys.run_id!r} within --max-idle-s "
+                f"{max_idle_s:g} s (is it started, and is that its --run-id?)"
+            )
 
 
 app.command("worker")(worker)
@@ -635,6 +657,7 @@ def router(
     from evo_iupg.common.transport.router import serve
     from evo_iupg.common.transport.session import session_config
 
+    _keeps_no_run()
     served = serve(session_config("router", listen, connect, zenoh_config, lease_ms))
     print(f"router: served {served:.1f} s")
 

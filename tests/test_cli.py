@@ -109,7 +109,7 @@ def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["--listen", "tcp/127.0.0.1:99999"], "cannot open a zenoh session: invalid port value"),
+        (["--listen", "tcp/127.0.0.1:99999"], "bad endpoint 'tcp/127.0.0.1:99999': write it as"),
         (["--listen", "bogus:endpoint"], "Endpoints must be of the form"),
         (["--listen", 'say"hi"'], '[#<config>]: say"hi"'),  # quoted, in Rust's debug form
         (["--zenoh-config", "{tmp}/none.json5"], "No such file or directory"),
@@ -141,6 +141,47 @@ def test_a_worker_that_reaches_no_master_within_max_idle_says_so_in_one_line():
     assert res.returncode == 2, res.stderr
     (line,) = res.stderr.strip().splitlines()
     assert "no master reached within --max-idle-s 1 s" in line and ".rs:" not in line, line
+
+
+@pytest.mark.parametrize("endpoint", ["tcp://127.0.0.1:7447", "tcp/127.0.0.1:99999", "tcp/host"])
+def test_a_worker_with_a_malformed_endpoint_says_so_at_once_instead_of_retrying_it(endpoint):
+    # a client's session would retry such an endpoint for ever, without a word
+    res = subprocess.run(
+        [*command("evo-worker"), "--run-id", "e3", "--connect", endpoint],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 2, res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert f"bad endpoint {endpoint!r}: write it as tcp/HOST:PORT" in line, line
+
+
+def test_a_worker_no_master_answers_for_says_so_and_a_stopped_one_says_what_it_did():
+    from cli_runner import wait_for
+    from evo_iupg.common.transport.session import open_session, session_config
+
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    worker = [*command("evo-worker"), "--run-id", "typo", "--connect", endpoint]
+    with open_session(session_config("peer", [endpoint], [])) as site:  # no master on it
+        res = subprocess.run([*worker, "--max-idle-s", "1"], capture_output=True, text=True,
+                             timeout=60)  # fmt: skip
+        assert res.returncode == 2, res.stderr
+        (line,) = res.stderr.strip().splitlines()
+        assert "no master answered for run 'typo' within --max-idle-s 1 s" in line, line
+        assert res.stdout.startswith("worker ") and ": 0 jobs" in res.stdout
+        # SIGTERM (docker stop, systemd) ends a worker as Ctrl-C does, with its last line
+        proc = subprocess.Popen(worker, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            tokens = lambda: list(site.liveliness().get("evo/typo/workers/*", timeout=1.0))  # noqa: E731
+            wait_for(lambda: any(r.ok is not None for r in tokens()), 30, "the worker's token")
+            proc.terminate()
+            out, err = proc.communicate(timeout=30)
+        finally:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip() == "evo-worker: interrupted", err  # it keeps no checkpoint or summary
+    assert out.startswith("worker ") and ": 0 jobs" in out, out
 
 
 def test_resume_refuses_flags_that_would_configure_the_run_differently(tmp_path):

@@ -7,6 +7,7 @@ import threading
 import time
 
 import msgpack
+import pytest
 import zenoh
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, open_session, session_config
@@ -244,3 +245,23 @@ def test_a_worker_that_asks_after_the_grace_still_hears_done(tmp_path):
     threads[0].join(timeout=30)
     assert summary["evaluations"] == 40
     assert heard == ["done"]
+
+
+def test_a_worker_without_a_link_or_without_a_master_says_so_while_it_waits(monkeypatch, caplog):
+    """A wrong endpoint, certificate, password or run id looks like a master not up yet:
+    a waiting worker says which it is waiting for (after NOTE_AFTER_S, then now and then)."""
+    import logging
+
+    monkeypatch.setattr(worker_service, "NOTE_AFTER_S", 0.0)
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    with caplog.at_level(logging.WARNING, logger="evo.worker"):
+        with pytest.raises(BadInput, match="no master reached within --max-idle-s 1 s"):
+            worker_service.open_waiting(session_config("client", [], [endpoint]), 1.0)
+        assert f"no link to {endpoint} after" in caplog.text and "password" in caplog.text
+        caplog.clear()
+        with open_session(session_config("peer", [endpoint], [])):  # a network, no master
+            config = session_config("client", [], [endpoint])
+            with Worker(Keys("nobody"), config, "w", get_timeout_s=0.3, max_idle_s=1.0) as w:
+                assert w.run() == 0
+        assert w.ended == "idle" and not w.joined
+        assert "no master answers for run 'nobody' after" in caplog.text

@@ -21,6 +21,7 @@ moved on), and asks again, until the campaign says it is finished.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import socket
@@ -56,6 +57,11 @@ BATCH_S = 0.01
 MAX_BATCH = 16
 WAIT_SAMPLES = 100_000  # per-job waits kept for the percentiles (the first ones)
 GONE_AFTER_LAST_S = 60.0  # a campaign's last run served: leave after this long of silence
+#: a worker still without a link, or without a master answering for its run, says so after
+#: this long, and again every NOTE_EVERY_S: a wrong endpoint, certificate, password or run id
+#: otherwise looks exactly like a master that is not up yet
+NOTE_AFTER_S = 10.0
+NOTE_EVERY_S = 60.0
 
 
 @dataclass
@@ -91,11 +97,36 @@ def default_worker_id() -> str:
     return f"{socket.gethostname()}-{os.getpid()}"
 
 
+class Patience:
+    """When a wait has gone on long enough to say so: after NOTE_AFTER_S, then every
+    NOTE_EVERY_S (a wait that ends starts the count again)."""
+
+    def __init__(self) -> None:
+        self.since: float | None = None
+        self._next = 0.0
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if self.since is None:
+            self.since, self._next = now, now + NOTE_AFTER_S
+        if now < self._next:
+            return False
+        self._next = now + NOTE_EVERY_S
+        return True
+
+    def waited_s(self) -> float:
+        return 0.0 if self.since is None else time.monotonic() - self.since
+
+    def reset(self) -> None:
+        self.since = None
+
+
 def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session:
     """Open the client session, waiting for the master to come up if it is not yet (at most
-    ``max_idle_s``; 0: for ever)."""
+    ``max_idle_s``; 0: for ever, saying so now and then)."""
     give_up = time.monotonic() + max_idle_s if max_idle_s else None
     delay = 0.05
+    patience = Patience()
     while True:
         try:
             return open_session(config)
@@ -104,6 +135,15 @@ def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session
                 raise BadInput(
                     f"no master reached within --max-idle-s {max_idle_s:g} s ({exc})"
                 ) from None
+            if patience.due():
+                log.warning(
+                    "no link to %s after %.0f s (%s); still trying. If the master is up, check "
+                    "the endpoint, the TLS certificate (its name must be the host's) and the "
+                    "password",
+                    ", ".join(json.loads(config.get_json("connect/endpoints"))),
+                    patience.waited_s(),
+                    exc,
+                )
             time.sleep(delay)
             delay = min(1.0, delay * 2)
 
@@ -146,6 +186,11 @@ class Worker:
         self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
         self._task: Task | None = None
         self._spec: dict[str, Any] | None = None
+
+    @property
+    def joined(self) -> bool:
+        """A master of this run answered: the worker has its task."""
+        return self._task is not None
 
     # ------------------------------------------------------------------ plumbing
     def _open(self, config: zenoh.Config) -> zenoh.Session:
@@ -228,8 +273,16 @@ class Worker:
         idle_since = time.perf_counter()
         backoff = 0.05
         prefetched: Any = None
+        unanswered = Patience()
         while True:
             if not self._ensure_task():
+                if unanswered.due():
+                    log.warning(
+                        "no master answers for run %r after %.0f s; still asking (its master "
+                        "may not be up yet, or it serves another --run-id)",
+                        self.keys.run_id,
+                        unanswered.waited_s(),
+                    )
                 if leave is not None and leave():
                     self.ended = "left"
                     return self.stats.jobs

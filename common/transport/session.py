@@ -119,6 +119,8 @@ def session_config(
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("mode", json.dumps(mode))
+    for endpoint in [*(listen or []), *(connect or [])]:
+        checked_endpoint(endpoint, listening=endpoint in (listen or []))
     try:
         if listen is not None:
             config.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -129,6 +131,30 @@ def session_config(
     if lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return config
+
+
+#: the protocols whose address is host:port; a client's session retries a bad one for ever
+#: without a word, so it is refused before
+HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+_HOST_PORT = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):(\d{1,5})$")
+
+
+def checked_endpoint(endpoint: str, listening: bool = False) -> None:
+    """``tcp/host:port`` and the like, or BadInput saying how to write it. A port must be
+    1-65535 (0, any free port, only where the session listens). Other protocols, and what
+    follows ``?`` or ``#`` (metadata, link options), are left to Zenoh."""
+    protocol, slash, address = endpoint.partition("/")
+    protocol = protocol.removesuffix(":")  # tcp://host:port, as in a URL
+    address = re.split(r"[?#]", address, maxsplit=1)[0]
+    if not slash or protocol not in HOST_PORT_PROTOCOLS:
+        return  # another protocol's address (or a missing one: Zenoh says so itself)
+    match = _HOST_PORT.match(address)
+    lowest = 0 if listening else 1
+    if match is None or not lowest <= int(match.group(2)) <= 65535:
+        raise BadInput(
+            f"bad endpoint {endpoint!r}: write it as {protocol}/HOST:PORT with a port of "
+            f"{lowest}-65535, e.g. {protocol}/127.0.0.1:7447"
+        )
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:
