@@ -126,6 +126,54 @@ def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     assert summary["evaluations"] == 40 and good.stats.jobs >= 40
 
 
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for certificates")
+def test_a_second_sites_router_serves_its_workers_with_the_password_only(tmp_path):
+    """Site B as documented: evo-router with router-site-b.json5 holds the one TLS link to the
+    locked-down master; the site's workers reach it over TCP with worker-locked.json5."""
+    from evo_iupg.common.transport.router import serve
+
+    (tmp_path / "tls").mkdir()
+    make_certificates(tmp_path / "tls")
+    (tmp_path / "credentials.txt").write_text("worker:s3cret\n")
+    site_a = f"tls/localhost:{free_loopback_port()}"  # the certificate's name
+    site_b = f"tcp/127.0.0.1:{free_loopback_port()}"
+    keys = Keys("two-sites")
+    spec = resolve_spec(
+        "synthetic:SyntheticTask", "tiny", "both", None,
+        {"budget.evaluations": "40", "threshold": "0.99"}, seed=1,
+    )  # fmt: skip
+    master_cfg = session_config("peer", [site_a], [], localise("master-locked.json5", tmp_path))
+    master = MasterService(spec, tmp_path / "run", keys, master_cfg, show_progress=False)
+    router_cfg = localise("router-site-b.json5", tmp_path, "s3cret")
+    stop = threading.Event()
+    router = threading.Thread(
+        target=serve, args=(session_config("router", [site_b], [site_a], router_cfg), stop)
+    )
+    router.start()
+    try:
+        got: list[int] = []
+
+        def without_password() -> None:
+            try:
+                cfg = session_config("client", [], [site_b])
+                with Worker(keys, cfg, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
+                    got.append(w.run())
+            except BadInput:
+                got.append(0)
+
+        t = threading.Thread(target=without_password, daemon=True)
+        t.start()
+        t.join(timeout=30)
+        assert got == [0]
+        right = localise("worker-locked.json5", tmp_path, "s3cret")
+        far = Worker(keys, session_config("client", [], [site_b], right), "far", max_idle_s=30)
+        summary = drive(master, [far])
+    finally:
+        stop.set()
+        router.join(timeout=30)
+    assert summary["evaluations"] == 40 and far.stats.jobs >= 40
+
+
 def documented_commands() -> list[str]:
     text = (ROOT / "docs" / "deploy.md").read_text()
     return [
@@ -164,7 +212,8 @@ def test_second_site_compose_file_runs_a_router_and_documented_commands():
             argv[argv.index(config)] = f"deploy/zenoh/{Path(config).name}"
         assert " ".join(argv) in docs, f"{name}: {argv!r} is not in docs/deploy.md"
         typer.main.get_command(apps[argv[0]]).make_context(argv[0], argv[1:])
-    assert services["worker1"]["command"].endswith("--connect tcp/router:7448")
+    assert "--connect tcp/router:7448 --zenoh-config" in services["worker1"]["command"]
+    assert "router-site-b.json5" in services["router"]["command"]
 
 
 def test_the_image_copies_every_folder_the_package_installs():
