@@ -265,3 +265,18 @@ def test_a_worker_without_a_link_or_without_a_master_says_so_while_it_waits(monk
                 assert w.run() == 0
         assert w.ended == "idle" and not w.joined
         assert "no master answers for run 'nobody' after" in caplog.text
+
+
+def test_a_second_worker_with_the_id_of_a_live_one_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(worker_service, "ID_FREE_WAIT_S", 0.5)
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    keys = Keys("twins")
+    with open_session(session_config("peer", [endpoint], [])):
+        with Worker(keys, session_config("client", [], [endpoint]), "twin"):
+            with pytest.raises(BadInput, match="worker id 'twin' is in use by another worker"):
+                Worker(keys, session_config("client", [], [endpoint]), "twin")
+            # another id, or the same id in another run, is free
+            Worker(keys, session_config("client", [], [endpoint]), "twin-2").close()
+            Worker(Keys("other"), session_config("client", [], [endpoint]), "twin").close()
+        # once the first has left, its id is free again
+        Worker(keys, session_config("client", [], [endpoint]), "twin").close()

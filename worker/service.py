@@ -62,6 +62,9 @@ GONE_AFTER_LAST_S = 60.0  # a campaign's last run served: leave after this long 
 #: otherwise looks exactly like a master that is not up yet
 NOTE_AFTER_S = 10.0
 NOTE_EVERY_S = 60.0
+#: a worker id held by another worker of the run is waited for this long (a worker of that id
+#: that has just died holds it until its link lease runs out), then refused
+ID_FREE_WAIT_S = 15.0
 
 
 @dataclass
@@ -182,10 +185,30 @@ class Worker:
         #: "max_jobs", or "left" (its ``leave`` callback said the run is no longer served)
         self.ended = ""
         self.stats = WorkerStats(started=time.perf_counter())
+        try:
+            self._claim_id(keys.worker(self.worker_id))
+        except BaseException:
+            if self._owns_session:
+                self.session.close()
+            raise
         self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
         self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
         self._task: Task | None = None
         self._spec: dict[str, Any] | None = None
+
+    def _claim_id(self, key: str) -> None:
+        """Refuse an id that another live worker of this run holds: the master tells workers
+        apart by id, so two of one id would take each other's results as proof that jobs
+        sent to them were lost (requeued, their results dropped), and one dying would go
+        unnoticed."""
+        deadline = time.monotonic() + ID_FREE_WAIT_S
+        while any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
+            if time.monotonic() >= deadline:
+                raise BadInput(
+                    f"worker id {self.worker_id!r} is in use by another worker of run "
+                    f"{self.keys.run_id!r}: give each worker its own --id"
+                )
+            time.sleep(0.5)
 
     @property
     def joined(self) -> bool:
