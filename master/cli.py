@@ -148,7 +148,7 @@ SetOpt = Annotated[list[str] | None, typer.Option("--set", help="key=value (repe
 OutOpt = Annotated[Path | None, typer.Option(help="run directory")]
 QuietOpt = Annotated[bool, typer.Option(help="no progress display")]
 ZenohConfigOpt = Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")]
-LeaseOpt = Annotated[int | None, typer.Option(help="zenoh link lease (ms)")]
+LeaseOpt = Annotated[int | None, typer.Option(min=1, help="zenoh link lease (ms)")]
 
 
 @app.callback()
@@ -654,10 +654,13 @@ def router(
     lease_ms: LeaseOpt = None,
 ) -> None:
     """Route a second site's workers to the master: a Zenoh router, stateless (Ctrl-C stops it)."""
+    import logging
+
     from evo_iupg.common.transport.router import serve
     from evo_iupg.common.transport.session import session_config
 
     _keeps_no_run()
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     served = serve(session_config("router", listen, connect, zenoh_config, lease_ms))
     print(f"router: served {served:.1f} s")
 

@@ -50,6 +50,7 @@ BAD_CONFIG_TOML = "population = [unclosed\n"
         (["run", "symreg", "--config", "{missing}"], "missing.toml"),
         (["run", "symreg", "--config", "{malformed}"], "malformed.toml"),
         (["run", "symreg", "--config", "{badjson}"], "badjson.json"),
+        (["master", "symreg", "--listen", "tcp/127.0.0.1:7447", "--lease-ms", "-5"], "lease-ms"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -82,3 +84,26 @@ def test_router_killed_and_restarted_mid_run_loses_nothing(tmp_path):
     requeued = {r["job_id"] for r in rows if r["type"] == "requeue"}
     assert requeued, "the jobs in flight across the dead router were handed out again"
     assert summary["requeued_jobs"] == len([r for r in rows if r["type"] == "requeue"])
+
+
+def test_the_router_says_when_its_link_to_the_master_is_missing_comes_and_goes(monkeypatch, caplog):
+    from evo_iupg.common.transport import router
+    from evo_iupg.common.transport.session import open_session, session_config
+
+    monkeypatch.setattr(router, "NOTE_AFTER_S", 0.0)
+    site_a = f"tcp/127.0.0.1:{free_loopback_port()}"
+    site_b = f"tcp/127.0.0.1:{free_loopback_port()}"
+    stop = threading.Event()
+    config = session_config("router", [site_b], [site_a])
+    with caplog.at_level(logging.INFO, logger="evo.router"):
+        serving = threading.Thread(target=router.serve, args=(config, stop))
+        serving.start()
+        try:
+            wait_for(lambda: f"no link to {site_a} after" in caplog.text, 20, "no link said")
+            master = open_session(session_config("peer", [site_a], []))
+            wait_for(lambda: f"linked to {site_a}" in caplog.text, 20, "the link said")
+            master.close()
+            wait_for(lambda: f"lost the link to {site_a}" in caplog.text, 30, "its loss said")
+        finally:
+            stop.set()
+            serving.join(timeout=30)

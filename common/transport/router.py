@@ -10,6 +10,8 @@ it is; TLS and access control come from a ``--zenoh-config`` file as for master 
 
 from __future__ import annotations
 
+import json
+import logging
 import signal
 import threading
 import time
@@ -17,19 +19,53 @@ import time
 import zenoh
 from evo_iupg.common.transport.session import open_session
 
+log = logging.getLogger("evo.router")
+
+#: without a link upward the router says so after this long, and again every NOTE_EVERY_S (a
+#: wrong endpoint, certificate or password looks like a master not up yet)
+NOTE_AFTER_S = 10.0
+NOTE_EVERY_S = 60.0
+
+
+def links_up(session: zenoh.Session) -> int:
+    """The routers and peers this session has a link to: the master's side (its workers,
+    clients, are not counted)."""
+    return len(list(session.info.routers_zid())) + len(list(session.info.peers_zid()))
+
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None) -> float:
-    """Route until ``stop`` is set or SIGINT/SIGTERM arrives; returns the seconds it served."""
+    """Route until ``stop`` is set or SIGINT/SIGTERM arrives; returns the seconds it served.
+    Says when its link to the master's side comes up and goes, and when it has none for a
+    while."""
     stop = stop or threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
     started = time.monotonic()
+    upward = ", ".join(json.loads(config.get_json("connect/endpoints")))
     session = open_session(config)
     try:
+        linked, since, note_at = False, started, started + NOTE_AFTER_S
         while not stop.wait(0.5):
-            pass
+            now = time.monotonic()
+            if links_up(session) > 0:
+                if not linked:
+                    log.info("linked to %s", upward)
+                linked = True
+                continue
+            if linked:
+                log.warning("lost the link to %s; trying again", upward)
+                linked, since, note_at = False, now, now + NOTE_AFTER_S
+            elif now >= note_at:
+                log.warning(
+                    "no link to %s after %.0f s; still trying. If the master is up, check the "
+                    "endpoint, the TLS certificate (its name must be the host's) and the "
+                    "password",
+                    upward,
+                    now - since,
+                )
+                note_at = now + NOTE_EVERY_S
     finally:
         session.close()
         for sig, handler in previous.items():
