@@ -244,7 +244,8 @@ def restore_search(
 
     Logs a ``resume`` event (with the ``resume`` fields) and then a ``requeue`` event (why
     ``resumed``) for every job that was in flight at the checkpoint, which is issued again: the
-    log accounts for every retry, as it does for a lost worker's."""
+    log accounts for every retry, as it does for a lost worker's. A finished run logs
+    neither."""
     if state["spec"]["task"] != spec.task_name:
         raise BadInput(
             f"--resume {rundir.path}: the checkpoint is of task {state['spec']['task']}, "
@@ -254,12 +255,13 @@ def restore_search(
     search: Search = state["search"]
     search.attach(task)
     rundir.truncate_events(state["events_offset"])
+    if search.done:  # a finished run resumed: nothing runs again, so nothing more is logged
+        return task, search
     search.events.append({"type": "resume", "evaluations": search.counters.evaluations, **resume})
     holders = state.get("holders") or {}  # distributed runs: who held each job then
     for job_id in list(search.jobs):  # in flight at the checkpoint: issue again
         search.requeue(job_id, "resumed", holders.get(job_id))
-    if not search.done:
-        search.stop_reason = ""  # an interrupted run is running again
+    search.stop_reason = ""  # an interrupted run is running again
     return task, search
 
 

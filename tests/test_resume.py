@@ -62,6 +62,12 @@ def test_a_killed_serial_run_resumes_to_the_uninterrupted_history(tmp_path):
     assert len(jobs) == len(set(jobs))
     # the per-point outputs (100 x 20 x 2000 floats, 32 MB) are recomputed, not stored
     assert (cut / "checkpoint.pkl").stat().st_size < 2_000_000
+    # resumed once more, the finished run runs nothing and logs nothing after its end
+    log = (cut / "events.jsonl").read_bytes()
+    again = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert (cut / "events.jsonl").read_bytes() == log
+    assert summary(cut)["evaluations"] == b["evaluations"]
 
 
 def test_a_second_run_into_a_run_directory_is_refused_and_leaves_it_untouched(tmp_path):
