@@ -158,6 +158,19 @@ def test_a_worker_with_a_malformed_endpoint_says_so_at_once_instead_of_retrying_
     assert f"bad endpoint {endpoint!r}: write it as tcp/HOST:PORT" in line, line
 
 
+def test_a_zenoh_config_naming_a_missing_file_is_refused_naming_the_key_and_the_file(tmp_path):
+    missing = tmp_path / "tls" / "ca.pem"
+    config = tmp_path / "worker.json5"
+    config.write_text(f'{{transport: {{link: {{tls: {{root_ca_certificate: "{missing}"}}}}}}}}')
+    for program, side in (("evo-worker", "--connect"), ("evo-master", "--listen")):
+        argv = [*command(program), "--run-id", "e4", side, "tls/127.0.0.1:7447"]
+        argv += ["--zenoh-config", str(config)] + (["quadruped"] if program == "evo-master" else [])
+        res = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2, res.stderr
+        (line,) = res.stderr.strip().splitlines()
+        assert f"transport/link/tls/root_ca_certificate: no such file {missing}" in line, line
+
+
 def test_a_worker_no_master_answers_for_says_so_and_a_stopped_one_says_what_it_did():
     from cli_runner import wait_for
     from evo_iupg.common.transport.session import open_session, session_config

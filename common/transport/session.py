@@ -115,6 +115,7 @@ def session_config(
             config = zenoh.Config.from_file(str(config_file))
         except Exception as exc:  # zenoh reports parse errors as a generic exception
             raise BadInput(f"--zenoh-config {config_file}: {zenoh_message(exc)}") from None
+        _check_named_files(config, config_file)
     else:
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
@@ -131,6 +132,25 @@ def session_config(
     if lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return config
+
+
+#: the files a config may name (TLS, the password dictionary): a missing one makes a listening
+#: session fail with a message that does not say which, and a client retry for ever
+NAMED_FILES = (
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/auth/usrpwd/dictionary_file",
+)
+
+
+def _check_named_files(config: zenoh.Config, config_file: Path) -> None:
+    for key in NAMED_FILES:
+        path = json.loads(config.get_json(key))
+        if isinstance(path, str) and not Path(path).is_file():
+            raise BadInput(f"--zenoh-config {config_file}: {key}: no such file {path}")
 
 
 #: the protocols whose address is host:port; a client's session retries a bad one for ever
