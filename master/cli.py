@@ -648,8 +648,12 @@ def router(
         list[str], typer.Option(help="endpoint this site's workers connect to (repeatable)")
     ],
     connect: Annotated[
-        list[str], typer.Option(help="the master's (or its site's router's) endpoint (repeatable)")
-    ],
+        list[str] | None,
+        typer.Option(
+            help="the master's (or its site's router's) endpoint (repeatable; none: a hub that "
+            "master and workers connect to)"
+        ),
+    ] = None,
     zenoh_config: ZenohConfigOpt = None,
     lease_ms: LeaseOpt = None,
 ) -> None:
@@ -661,7 +665,7 @@ def router(
 
     _keeps_no_run()
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    served = serve(session_config("router", listen, connect, zenoh_config, lease_ms))
+    served = serve(session_config("router", listen, connect or [], zenoh_config, lease_ms))
     print(f"router: served {served:.1f} s")
 
 

@@ -107,3 +107,41 @@ def test_the_router_says_when_its_link_to_the_master_is_missing_comes_and_goes(m
         finally:
             stop.set()
             serving.join(timeout=30)
+
+
+def test_a_router_without_an_upstream_is_a_hub_master_and_workers_meet_at(
+    tmp_path, caplog, monkeypatch
+):
+    from evo_iupg.common.transport import router
+    from evo_iupg.common.transport.session import Keys, session_config
+    from evo_iupg.master.run import resolve_spec
+    from evo_iupg.master.service import MasterService
+    from evo_iupg.worker.service import Worker
+    from harness import drive
+
+    monkeypatch.setattr(router, "NOTE_AFTER_S", 0.0)  # a missing upstream would be said at once
+    hub = f"tcp/127.0.0.1:{free_loopback_port()}"
+    stop = threading.Event()
+    with caplog.at_level(logging.INFO, logger="evo.router"):
+        serving = threading.Thread(
+            target=router.serve, args=(session_config("router", [hub], []), stop)
+        )
+        serving.start()
+        try:
+            keys = Keys("hub")
+            spec = resolve_spec(
+                "synthetic:SyntheticTask", "tiny", "both", None,
+                {"budget.evaluations": "30", "threshold": "0.99"}, seed=1,
+            )  # fmt: skip
+            master = MasterService(
+                spec, tmp_path / "run", keys, session_config("peer", [], [hub]),
+                show_progress=False,
+            )  # fmt: skip
+            worker = Worker(keys, session_config("client", [], [hub]), "w", max_idle_s=30)
+            summary = drive(master, [worker])
+        finally:
+            stop.set()
+            serving.join(timeout=30)
+    assert summary["evaluations"] == 30 and worker.stats.jobs >= 30
+    assert "routing for everyone connected to it" in caplog.text
+    assert "no link" not in caplog.text  # a hub has no link to miss

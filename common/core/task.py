@@ -218,7 +218,8 @@ def load_task_class(name: str) -> type[Task]:
         module = importlib.import_module(module_name)
         cls = getattr(module, attr)
     except (ImportError, AttributeError) as exc:
-        raise BadInput(f"cannot load task '{name}' from {target}: {exc}") from None
+        source = "" if target == name else f" from {target}"  # a registered name's target
+        raise BadInput(f"cannot load task '{name}'{source}: {exc}") from None
     except Exception as exc:  # a user's module may fail on import in any way
         raise BadInput(f"task '{name}': importing {module_name} failed: {exc!r}") from None
     if not (isinstance(cls, type) and issubclass(cls, Task)):

@@ -46,8 +46,12 @@ def serve(config: zenoh.Config, stop: threading.Event | None = None) -> float:
     upward = ", ".join(json.loads(config.get_json("connect/endpoints")))
     session = open_session(config)
     try:
+        if not upward:  # a hub: master and workers connect to it, it links to nobody
+            log.info("routing for everyone connected to it (no --connect)")
         linked, since, note_at = False, started, started + NOTE_AFTER_S
         while not stop.wait(0.5):
+            if not upward:
+                continue
             now = time.monotonic()
             if links_up(session) > 0:
                 if not linked:
