@@ -88,6 +88,24 @@ def localise(name: str, root: Path, password: str | None = None) -> Path:
     return out
 
 
+def jobs_of_an_intruder(keys: Keys, config) -> list[int]:
+    """The jobs a worker with ``config`` evaluates, on a thread, in at most 30 s: [0] when it
+    gets no link (or no job)."""
+    got: list[int] = []
+
+    def intrude() -> None:
+        try:
+            with Worker(keys, config, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
+                got.append(w.run())
+        except BadInput:
+            got.append(0)
+
+    t = threading.Thread(target=intrude, daemon=True)
+    t.start()
+    t.join(timeout=30)
+    return got
+
+
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for certificates")
 def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     (tmp_path / "tls").mkdir()
@@ -107,20 +125,7 @@ def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     master = MasterService(spec, tmp_path / "run", keys, master_cfg, show_progress=False)
     wrong = localise("worker-locked.json5", tmp_path, "guess")
     right = localise("worker-locked.json5", tmp_path, "s3cret")
-    got: list[int] = []
-
-    def intruder() -> None:
-        try:
-            cfg = session_config("client", [], [endpoint], wrong)
-            with Worker(keys, cfg, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
-                got.append(w.run())
-        except BadInput:
-            got.append(0)
-
-    t = threading.Thread(target=intruder, daemon=True)
-    t.start()
-    t.join(timeout=30)
-    assert got == [0]
+    assert jobs_of_an_intruder(keys, session_config("client", [], [endpoint], wrong)) == [0]
     good = Worker(keys, session_config("client", [], [endpoint], right), "good")
     summary = drive(master, [good])
     assert summary["evaluations"] == 40 and good.stats.jobs >= 40
@@ -151,20 +156,7 @@ def test_a_second_sites_router_serves_its_workers_with_the_password_only(tmp_pat
     )
     router.start()
     try:
-        got: list[int] = []
-
-        def without_password() -> None:
-            try:
-                cfg = session_config("client", [], [site_b])
-                with Worker(keys, cfg, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
-                    got.append(w.run())
-            except BadInput:
-                got.append(0)
-
-        t = threading.Thread(target=without_password, daemon=True)
-        t.start()
-        t.join(timeout=30)
-        assert got == [0]
+        assert jobs_of_an_intruder(keys, session_config("client", [], [site_b])) == [0]
         right = localise("worker-locked.json5", tmp_path, "s3cret")
         far = Worker(keys, session_config("client", [], [site_b], right), "far", max_idle_s=30)
         summary = drive(master, [far])
