@@ -400,13 +400,17 @@ def worker(
         with CampaignFollower(
             campaign_keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch, **batching
         ) as f:
-            jobs = f.run()
-            wall = time.perf_counter() - f.stats.started
-            print(
-                f"worker {f.worker_id}: campaign {campaign}: {jobs} jobs in {f.stats.runs} runs "
-                f"({', '.join(f.served) or 'none'}), busy {f.stats.busy_s:.3f} s "
-                f"({wall:.1f} s up), dropped messages {f.stats.dropped_messages}"
-            )
+            try:
+                f.run()
+            finally:  # on Ctrl-C and SIGTERM too
+                wall = time.perf_counter() - f.stats.started
+                print(
+                    f"worker {f.worker_id}: campaign {campaign}: {f.stats.jobs} jobs in "
+                    f"{f.stats.runs} runs ({', '.join(f.served) or 'none'}), busy "
+                    f"{f.stats.busy_s:.3f} s ({wall:.1f} s up), dropped messages "
+                    f"{f.stats.dropped_messages}",
+                    flush=True,
+                )
         return
     keys = Keys(run_id or "default")
     with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch, **batching) as w:
@@ -665,7 +669,8 @@ def router(
 
     _keeps_no_run()
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    served = serve(session_config("router", listen, connect or [], zenoh_config, lease_ms))
+    # no --connect: the config file's endpoints, if it names any; else a hub
+    served = serve(session_config("router", listen, connect, zenoh_config, lease_ms))
     print(f"router: served {served:.1f} s")
 
 

@@ -34,6 +34,27 @@ def drive(
     return summary
 
 
+def refused_a_link(keys: Any, config: Any) -> bool:
+    """Is a worker with ``config`` refused a link (BadInput at its ``--max-idle-s`` of 2 s),
+    rather than linked and then idle? Tried on a thread, for at most 30 s."""
+    from evo_iupg.common.core.errors import BadInput
+
+    outcome: list[bool] = []
+
+    def intrude() -> None:
+        try:
+            with Worker(keys, config, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
+                w.run()
+            outcome.append(False)
+        except BadInput:
+            outcome.append(True)
+
+    t = threading.Thread(target=intrude, daemon=True)
+    t.start()
+    t.join(timeout=30)
+    return outcome == [True]
+
+
 def in_processes(fn: Callable[..., Any], *calls: tuple) -> list[Any]:
     """``fn(*call)`` for each call, side by side in fresh processes, one per core: serial runs
     that do not depend on each other (a run with and one without stopping) take about as long

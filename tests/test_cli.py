@@ -144,6 +144,16 @@ def test_a_worker_that_reaches_no_master_within_max_idle_says_so_in_one_line():
     assert "no master reached within --max-idle-s 1 s" in line and ".rs:" not in line, line
 
 
+def test_endpoints_zenoh_takes_pass_the_check():
+    from evo_iupg.common.transport.session import checked_endpoint
+
+    for endpoint in ["tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/[fe80::1%eth0]:7447",
+                     "tls/master-1.example.org:7447", "udp/127.0.0.1:7447#iface=lo",
+                     "tcp/10.0.0.1:7447?prio=1", "unixsock-stream//tmp/evo.sock"]:  # fmt: skip
+        checked_endpoint(endpoint)
+    checked_endpoint("tcp/0.0.0.0:0", listening=True)  # any free port, where one listens
+
+
 @pytest.mark.parametrize("endpoint", ["tcp://127.0.0.1:7447", "tcp/127.0.0.1:99999", "tcp/host"])
 def test_a_worker_with_a_malformed_endpoint_says_so_at_once_instead_of_retrying_it(endpoint):
     # a client's session would retry such an endpoint for ever, without a word
@@ -169,6 +179,11 @@ def test_a_zenoh_config_naming_a_missing_file_is_refused_naming_the_key_and_the_
         assert res.returncode == 2, res.stderr
         (line,) = res.stderr.strip().splitlines()
         assert f"transport/link/tls/root_ca_certificate: no such file {missing}" in line, line
+    # over TCP Zenoh never reads the TLS files: the same config is no error there
+    argv = [*command("evo-worker"), "--run-id", "e4", "--connect", "tcp/127.0.0.1:9"]
+    res = subprocess.run([*argv, "--zenoh-config", str(config), "--max-idle-s", "1"],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert res.returncode == 2 and "no master reached" in res.stderr, res.stderr
 
 
 def test_a_worker_no_master_answers_for_says_so_and_a_stopped_one_says_what_it_did():

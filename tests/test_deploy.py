@@ -14,14 +14,13 @@ from pathlib import Path
 import pytest
 import typer
 import yaml
-from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys, session_config
 from evo_iupg.master.cli import master_app, router_app, worker_app
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.service import MasterService
 from evo_iupg.worker.service import Worker
-from harness import drive
+from harness import drive, refused_a_link
 
 ROOT = Path(__file__).parent.parent
 DEPLOY = ROOT / "deploy"
@@ -88,24 +87,6 @@ def localise(name: str, root: Path, password: str | None = None) -> Path:
     return out
 
 
-def jobs_of_an_intruder(keys: Keys, config) -> list[int]:
-    """The jobs a worker with ``config`` evaluates, on a thread, in at most 30 s: [0] when it
-    gets no link (or no job)."""
-    got: list[int] = []
-
-    def intrude() -> None:
-        try:
-            with Worker(keys, config, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
-                got.append(w.run())
-        except BadInput:
-            got.append(0)
-
-    t = threading.Thread(target=intrude, daemon=True)
-    t.start()
-    t.join(timeout=30)
-    return got
-
-
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for certificates")
 def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     (tmp_path / "tls").mkdir()
@@ -125,7 +106,8 @@ def test_locked_down_configs_serve_workers_with_the_password_only(tmp_path):
     master = MasterService(spec, tmp_path / "run", keys, master_cfg, show_progress=False)
     wrong = localise("worker-locked.json5", tmp_path, "guess")
     right = localise("worker-locked.json5", tmp_path, "s3cret")
-    assert jobs_of_an_intruder(keys, session_config("client", [], [endpoint], wrong)) == [0]
+    assert refused_a_link(keys, session_config("client", [], [endpoint], wrong))
+    assert not refused_a_link(keys, session_config("client", [], [endpoint], right))  # control
     good = Worker(keys, session_config("client", [], [endpoint], right), "good")
     summary = drive(master, [good])
     assert summary["evaluations"] == 40 and good.stats.jobs >= 40
@@ -156,8 +138,9 @@ def test_a_second_sites_router_serves_its_workers_with_the_password_only(tmp_pat
     )
     router.start()
     try:
-        assert jobs_of_an_intruder(keys, session_config("client", [], [site_b])) == [0]
         right = localise("worker-locked.json5", tmp_path, "s3cret")
+        assert refused_a_link(keys, session_config("client", [], [site_b]))
+        assert not refused_a_link(keys, session_config("client", [], [site_b], right))  # control
         far = Worker(keys, session_config("client", [], [site_b], right), "far", max_idle_s=30)
         summary = drive(master, [far])
     finally:

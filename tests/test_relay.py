@@ -87,10 +87,10 @@ def test_router_killed_and_restarted_mid_run_loses_nothing(tmp_path):
 
 
 def test_the_router_says_when_its_link_to_the_master_is_missing_comes_and_goes(monkeypatch, caplog):
-    from evo_iupg.common.transport import router
+    from evo_iupg.common.transport import router, session
     from evo_iupg.common.transport.session import open_session, session_config
 
-    monkeypatch.setattr(router, "NOTE_AFTER_S", 0.0)
+    monkeypatch.setattr(session, "NOTE_AFTER_S", 0.0)
     site_a = f"tcp/127.0.0.1:{free_loopback_port()}"
     site_b = f"tcp/127.0.0.1:{free_loopback_port()}"
     stop = threading.Event()
@@ -112,14 +112,14 @@ def test_the_router_says_when_its_link_to_the_master_is_missing_comes_and_goes(m
 def test_a_router_without_an_upstream_is_a_hub_master_and_workers_meet_at(
     tmp_path, caplog, monkeypatch
 ):
-    from evo_iupg.common.transport import router
+    from evo_iupg.common.transport import router, session
     from evo_iupg.common.transport.session import Keys, session_config
     from evo_iupg.master.run import resolve_spec
     from evo_iupg.master.service import MasterService
     from evo_iupg.worker.service import Worker
     from harness import drive
 
-    monkeypatch.setattr(router, "NOTE_AFTER_S", 0.0)  # a missing upstream would be said at once
+    monkeypatch.setattr(session, "NOTE_AFTER_S", 0.0)  # a missing upstream would be said at once
     hub = f"tcp/127.0.0.1:{free_loopback_port()}"
     stop = threading.Event()
     with caplog.at_level(logging.INFO, logger="evo.router"):

@@ -10,6 +10,7 @@ import msgpack
 import pytest
 import zenoh
 from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.transport import session
 from evo_iupg.common.transport.session import Keys, open_session, session_config
 from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode
 from evo_iupg.master import service
@@ -19,7 +20,7 @@ from evo_iupg.master.rundir import read_events
 from evo_iupg.master.service import MasterService
 from evo_iupg.worker import service as worker_service
 from evo_iupg.worker.service import MAX_BATCH, Worker
-from harness import drive
+from harness import drive, refused_a_link
 
 TASK = "synthetic:SyntheticTask"
 
@@ -114,20 +115,10 @@ def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
         session_config("peer", [endpoint], [], master_cfg),
         show_progress=False,
     )
-    intruder_jobs: list[int] = []
-
-    def intruder() -> None:
-        cfg = session_config("client", [], [endpoint], worker_cfg("wrong-password"))
-        try:
-            with Worker(keys, cfg, "intruder", get_timeout_s=1.0, max_idle_s=2.0) as w:
-                intruder_jobs.append(w.run())
-        except BadInput:
-            intruder_jobs.append(0)  # could not even connect
-
-    bad = threading.Thread(target=intruder, daemon=True)
-    bad.start()
-    bad.join(timeout=20)
-    assert intruder_jobs == [0]
+    wrong = session_config("client", [], [endpoint], worker_cfg("wrong-password"))
+    assert refused_a_link(keys, wrong)
+    right = session_config("client", [], [endpoint], worker_cfg("right-password"))
+    assert not refused_a_link(keys, right)  # the control: the right one links
     good = Worker(
         keys, session_config("client", [], [endpoint], worker_cfg("right-password")), "ok"
     )
@@ -252,7 +243,7 @@ def test_a_worker_without_a_link_or_without_a_master_says_so_while_it_waits(monk
     a waiting worker says which it is waiting for (after NOTE_AFTER_S, then now and then)."""
     import logging
 
-    monkeypatch.setattr(worker_service, "NOTE_AFTER_S", 0.0)
+    monkeypatch.setattr(session, "NOTE_AFTER_S", 0.0)
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     with caplog.at_level(logging.WARNING, logger="evo.worker"):
         with pytest.raises(BadInput, match="no master reached within --max-idle-s 1 s"):
@@ -278,5 +269,7 @@ def test_a_second_worker_with_the_id_of_a_live_one_is_refused(tmp_path, monkeypa
             # another id, or the same id in another run, is free
             Worker(keys, session_config("client", [], [endpoint]), "twin-2").close()
             Worker(Keys("other"), session_config("client", [], [endpoint]), "twin").close()
+            with pytest.raises(BadInput, match="--id"):  # it names a key: no wildcards
+                Worker(keys, session_config("client", [], [endpoint]), "*")
         # once the first has left, its id is free again
         Worker(keys, session_config("client", [], [endpoint]), "twin").close()

@@ -36,7 +36,14 @@ from evo_iupg.common.core.errors import BadInput, one_line
 from evo_iupg.common.core.evaluator import StepHook, evaluate
 from evo_iupg.common.core.jobs import Job, Result, Stopping
 from evo_iupg.common.core.task import Task, load_task_class
-from evo_iupg.common.transport.session import CampaignKeys, Keys, open_session
+from evo_iupg.common.transport.session import (
+    NO_LINK_ADVICE,
+    CampaignKeys,
+    Keys,
+    Patience,
+    checked_id,
+    open_session,
+)
 from evo_iupg.common.transport.wire import (
     CampaignState,
     WireError,
@@ -57,11 +64,6 @@ BATCH_S = 0.01
 MAX_BATCH = 16
 WAIT_SAMPLES = 100_000  # per-job waits kept for the percentiles (the first ones)
 GONE_AFTER_LAST_S = 60.0  # a campaign's last run served: leave after this long of silence
-#: a worker still without a link, or without a master answering for its run, says so after
-#: this long, and again every NOTE_EVERY_S: a wrong endpoint, certificate, password or run id
-#: otherwise looks exactly like a master that is not up yet
-NOTE_AFTER_S = 10.0
-NOTE_EVERY_S = 60.0
 #: a worker id held by another worker of the run is waited for this long (a worker of that id
 #: that has just died holds it until its link lease runs out), then refused
 ID_FREE_WAIT_S = 15.0
@@ -100,30 +102,6 @@ def default_worker_id() -> str:
     return f"{socket.gethostname()}-{os.getpid()}"
 
 
-class Patience:
-    """When a wait has gone on long enough to say so: after NOTE_AFTER_S, then every
-    NOTE_EVERY_S (a wait that ends starts the count again)."""
-
-    def __init__(self) -> None:
-        self.since: float | None = None
-        self._next = 0.0
-
-    def due(self) -> bool:
-        now = time.monotonic()
-        if self.since is None:
-            self.since, self._next = now, now + NOTE_AFTER_S
-        if now < self._next:
-            return False
-        self._next = now + NOTE_EVERY_S
-        return True
-
-    def waited_s(self) -> float:
-        return 0.0 if self.since is None else time.monotonic() - self.since
-
-    def reset(self) -> None:
-        self.since = None
-
-
 def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session:
     """Open the client session, waiting for the master to come up if it is not yet (at most
     ``max_idle_s``; 0: for ever, saying so now and then)."""
@@ -140,12 +118,11 @@ def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session
                 ) from None
             if patience.due():
                 log.warning(
-                    "no link to %s after %.0f s (%s); still trying. If the master is up, check "
-                    "the endpoint, the TLS certificate (its name must be the host's) and the "
-                    "password",
+                    "no link to %s after %.0f s (%s); still trying. %s",
                     ", ".join(json.loads(config.get_json("connect/endpoints"))),
                     patience.waited_s(),
                     exc,
+                    NO_LINK_ADVICE,
                 )
             time.sleep(delay)
             delay = min(1.0, delay * 2)
@@ -176,6 +153,7 @@ class Worker:
         self.max_batch = max_batch
         self._mean_eval_s = 0.0  # running mean of this worker's evaluation times
         self.worker_id = worker_id or default_worker_id()
+        checked_id("--id", self.worker_id)  # it names a key: evo/RUN/workers/ID
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
         self.max_idle_s = max_idle_s
@@ -206,7 +184,8 @@ class Worker:
             if time.monotonic() >= deadline:
                 raise BadInput(
                     f"worker id {self.worker_id!r} is in use by another worker of run "
-                    f"{self.keys.run_id!r}: give each worker its own --id"
+                    f"{self.keys.run_id!r}: give each worker its own --id (a worker of that id "
+                    "that has just died holds it until its link lease runs out)"
                 )
             time.sleep(0.5)
 
@@ -296,7 +275,7 @@ class Worker:
         idle_since = time.perf_counter()
         backoff = 0.05
         prefetched: Any = None
-        unanswered = Patience()
+        unanswered, silent = Patience(), Patience()  # no master yet; one that went quiet
         while True:
             if not self._ensure_task():
                 if unanswered.due():
@@ -332,10 +311,18 @@ class Worker:
                     self.ended = "idle"
                     return self.stats.jobs
                 if answer is None:
+                    if silent.due():
+                        log.warning(
+                            "the master of run %r has not answered for %.0f s; still asking "
+                            "(it may be restarting)",
+                            self.keys.run_id,
+                            silent.waited_s(),
+                        )
                     time.sleep(backoff)
                     backoff = min(1.0, backoff * 2)
                 continue
             backoff = 0.05
+            silent = Patience()
             kind, body = answer
             if kind == "done":
                 self.ended = "done"
@@ -419,6 +406,8 @@ class Worker:
     def _evaluate(self, job: Job) -> Result | None:
         """The job's result (not yet sent), or None when the task raised (reported)."""
         assert self._task is not None
+        if self.stats.first_job == 0.0:
+            self.stats.cpu_before_first_job = time.process_time()  # read once per run
         t0 = time.perf_counter()
         try:
             result = evaluate(
@@ -444,7 +433,6 @@ class Worker:
         self._mean_eval_s = t1 - t0 if m == 0.0 else m + 0.05 * (t1 - t0 - m)
         if self.stats.first_job == 0.0:
             self.stats.first_job = t0
-            self.stats.cpu_before_first_job = time.process_time()  # read once per run
         self.stats.last_job = t1
         return result
 

@@ -17,14 +17,9 @@ import threading
 import time
 
 import zenoh
-from evo_iupg.common.transport.session import open_session
+from evo_iupg.common.transport.session import NO_LINK_ADVICE, Patience, open_session
 
 log = logging.getLogger("evo.router")
-
-#: without a link upward the router says so after this long, and again every NOTE_EVERY_S (a
-#: wrong endpoint, certificate or password looks like a master not up yet)
-NOTE_AFTER_S = 10.0
-NOTE_EVERY_S = 60.0
 
 
 def links_up(session: zenoh.Session) -> int:
@@ -48,11 +43,10 @@ def serve(config: zenoh.Config, stop: threading.Event | None = None) -> float:
     try:
         if not upward:  # a hub: master and workers connect to it, it links to nobody
             log.info("routing for everyone connected to it (no --connect)")
-        linked, since, note_at = False, started, started + NOTE_AFTER_S
+        linked, waiting = False, Patience()
         while not stop.wait(0.5):
             if not upward:
                 continue
-            now = time.monotonic()
             if links_up(session) > 0:
                 if not linked:
                     log.info("linked to %s", upward)
@@ -60,16 +54,14 @@ def serve(config: zenoh.Config, stop: threading.Event | None = None) -> float:
                 continue
             if linked:
                 log.warning("lost the link to %s; trying again", upward)
-                linked, since, note_at = False, now, now + NOTE_AFTER_S
-            elif now >= note_at:
+                linked, waiting = False, Patience()
+            if waiting.due():
                 log.warning(
-                    "no link to %s after %.0f s; still trying. If the master is up, check the "
-                    "endpoint, the TLS certificate (its name must be the host's) and the "
-                    "password",
+                    "no link to %s after %.0f s; still trying. %s",
                     upward,
-                    now - since,
+                    waiting.waited_s(),
+                    NO_LINK_ADVICE,
                 )
-                note_at = now + NOTE_EVERY_S
     finally:
         session.close()
         for sig, handler in previous.items():

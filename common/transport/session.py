@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -115,7 +116,6 @@ def session_config(
             config = zenoh.Config.from_file(str(config_file))
         except Exception as exc:  # zenoh reports parse errors as a generic exception
             raise BadInput(f"--zenoh-config {config_file}: {zenoh_message(exc)}") from None
-        _check_named_files(config, config_file)
     else:
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
@@ -131,6 +131,8 @@ def session_config(
         raise BadInput(f"bad endpoint in {listen or connect}: {zenoh_message(exc)}") from None
     if lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    if config_file is not None:
+        _check_named_files(config, config_file)
     return config
 
 
@@ -147,7 +149,16 @@ NAMED_FILES = (
 
 
 def _check_named_files(config: zenoh.Config, config_file: Path) -> None:
+    """Every file the config names that the session will read: the TLS files only when one of
+    its endpoints is TLS (or QUIC); over TCP Zenoh never opens them."""
+    endpoints = [
+        *json.loads(config.get_json("listen/endpoints") or "[]"),
+        *json.loads(config.get_json("connect/endpoints") or "[]"),
+    ]
+    secure = any(str(e).startswith(("tls/", "quic/")) for e in endpoints)
     for key in NAMED_FILES:
+        if "/tls/" in key and not secure:
+            continue
         path = json.loads(config.get_json(key))
         if isinstance(path, str) and not Path(path).is_file():
             raise BadInput(f"--zenoh-config {config_file}: {key}: no such file {path}")
@@ -156,7 +167,7 @@ def _check_named_files(config: zenoh.Config, config_file: Path) -> None:
 #: the protocols whose address is host:port; a client's session retries a bad one for ever
 #: without a word, so it is refused before
 HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
-_HOST_PORT = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):(\d{1,5})$")
+_HOST_PORT = re.compile(r"^(\[[0-9A-Fa-f:.]+(%[\w.-]+)?\]|[^\s/:\[\]]+):(\d{1,5})$")
 
 
 def checked_endpoint(endpoint: str, listening: bool = False) -> None:
@@ -170,11 +181,43 @@ def checked_endpoint(endpoint: str, listening: bool = False) -> None:
         return  # another protocol's address (or a missing one: Zenoh says so itself)
     match = _HOST_PORT.match(address)
     lowest = 0 if listening else 1
-    if match is None or not lowest <= int(match.group(2)) <= 65535:
+    if match is None or not lowest <= int(match.group(3)) <= 65535:
         raise BadInput(
             f"bad endpoint {endpoint!r}: write it as {protocol}/HOST:PORT with a port of "
             f"{lowest}-65535, e.g. {protocol}/127.0.0.1:7447"
         )
+
+
+#: a session still without a link (a worker also: without a master of its run) says so after
+#: this long, and again every NOTE_EVERY_S: a wrong endpoint, certificate, password or run id
+#: otherwise looks exactly like a master that is not up yet
+NOTE_AFTER_S = 10.0
+NOTE_EVERY_S = 60.0
+NO_LINK_ADVICE = (
+    "If the master is up, check the endpoint, the TLS certificate (its name must be the host's) "
+    "and the password"
+)
+
+
+class Patience:
+    """When a wait has gone on long enough to say so: NOTE_AFTER_S after its start, then every
+    NOTE_EVERY_S. A new instance per wait."""
+
+    def __init__(self) -> None:
+        self.since: float | None = None
+        self._next = 0.0
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if self.since is None:
+            self.since, self._next = now, now + NOTE_AFTER_S
+        if now < self._next:
+            return False
+        self._next = now + NOTE_EVERY_S
+        return True
+
+    def waited_s(self) -> float:
+        return 0.0 if self.since is None else time.monotonic() - self.since
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:
