@@ -429,9 +429,10 @@ class MasterService:
         event = {"type": "failure", "worker": worker, "job_id": job_id, "error": error}
         self.search.events.append(event)
         if job_id is None:
-            log.error("worker %s cannot run task %s: %s", worker, self.spec.task_name, error)
             self.unable[worker] = error
             self._check_workers_can_run()
+            if self.failure is None:  # else the run's one error line says so
+                log.error("worker %s cannot run task %s: %s", worker, self.spec.task_name, error)
             return
         log.error("job %d failed on worker %s: %s", job_id, worker, error)
         entry = self.in_flight.get(job_id)
