@@ -406,7 +406,7 @@ def worker(
                 wall = time.perf_counter() - f.stats.started
                 print(
                     f"worker {f.worker_id}: campaign {campaign}: {f.stats.jobs} jobs in "
-                    f"{f.stats.runs} runs ({', '.join(f.served) or 'none'}), busy "
+                    f"{len(f.served)} runs ({', '.join(f.served) or 'none'}), busy "
                     f"{f.stats.busy_s:.3f} s ({wall:.1f} s up), dropped messages "
                     f"{f.stats.dropped_messages}",
                     flush=True,

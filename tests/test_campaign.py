@@ -510,4 +510,4 @@ def test_a_follower_counts_a_run_it_serves_again_once(tmp_path):
         ) as follower:
             for _ in range(2):  # the run's master is silent: the follower leaves it each time
                 assert follower._serve("again-1", 1, 1) == "left"
-            assert follower.served == ["again-1"] and follower.stats.runs == 1
+            assert follower.served == ["again-1"]  # the summary line counts len(served) runs

@@ -481,8 +481,6 @@ class Worker:
 
 @dataclass
 class FollowStats(WorkerStats):
-    runs: int = 0  # runs of the campaign this worker joined
-
     def add(self, run: WorkerStats) -> None:
         self.jobs += run.jobs
         self.dropped_messages += run.dropped_messages
@@ -632,7 +630,6 @@ class CampaignFollower:
             session=self.session,
         )
         if run_id not in self.served:  # a restarted campaign master names its run again
-            self.stats.runs += 1
             self.served.append(run_id)
         self._served_last = position >= total
         try:

@@ -41,29 +41,34 @@ def serve(config: zenoh.Config, stop: threading.Event | None = None) -> float:
     upward = ", ".join(json.loads(config.get_json("connect/endpoints")))
     session = open_session(config)
     try:
-        if not upward:  # a hub: master and workers connect to it, it links to nobody
+        if upward:
+            _watch_link(session, upward, stop)
+        else:  # a hub: master and workers connect to it, it links to nobody
             log.info("routing for everyone connected to it (no --connect)")
-        linked, waiting = False, Patience()
-        while not stop.wait(0.5):
-            if not upward:
-                continue
-            if links_up(session) > 0:
-                if not linked:
-                    log.info("linked to %s", upward)
-                linked = True
-                continue
-            if linked:
-                log.warning("lost the link to %s; trying again", upward)
-                linked, waiting = False, Patience()
-            if waiting.due():
-                log.warning(
-                    "no link to %s after %.0f s; still trying. %s",
-                    upward,
-                    waiting.waited_s(),
-                    NO_LINK_ADVICE,
-                )
+            stop.wait()
     finally:
         session.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return time.monotonic() - started
+
+
+def _watch_link(session: zenoh.Session, upward: str, stop: threading.Event) -> None:
+    """Until ``stop``: say when the link to ``upward`` comes up and goes, and while there is
+    none, now and then (:class:`Patience`)."""
+    linked, waiting = False, Patience()
+    while not stop.wait(0.5):
+        if links_up(session) > 0:
+            if not linked:
+                log.info("linked to %s", upward)
+            linked = True
+        elif linked:
+            log.warning("lost the link to %s; trying again", upward)
+            linked, waiting = False, Patience()
+        elif waiting.due():
+            log.warning(
+                "no link to %s after %.0f s; still trying. %s",
+                upward,
+                waiting.waited_s(),
+                NO_LINK_ADVICE,
+            )

@@ -120,8 +120,10 @@ def session_config(
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("mode", json.dumps(mode))
-    for endpoint in [*(listen or []), *(connect or [])]:
-        checked_endpoint(endpoint, listening=endpoint in (listen or []))
+    for endpoint in listen or []:
+        checked_endpoint(endpoint, listening=True)
+    for endpoint in connect or []:
+        checked_endpoint(endpoint)
     try:
         if listen is not None:
             config.insert_json5("listen/endpoints", json.dumps(list(listen)))
