@@ -191,6 +191,8 @@ def run(
     n_workers = 0 if deterministic else (3 if workers is None else workers)
     if resume is not None:
         spec = _resumed_spec(ctx, resume, task)
+        if _said_finished(resume):
+            return
         out_dir = resume
     else:
         if task is None:
@@ -206,6 +208,20 @@ def run(
     else:
         result = run_serial(spec, out_dir, show_progress=not quiet, resume=resume is not None)
     _print_result(out_dir, result)
+
+
+def _said_finished(run_dir: Path) -> bool:
+    """Whether the run in ``run_dir`` has already ended for good, said with its result: resumed,
+    it would run nothing, and its files stay as its end left them."""
+    from evo_iupg.master.rundir import finished_summary
+
+    result = finished_summary(run_dir)
+    if result is None:
+        return False
+    reason = result["stop_reason"]
+    print(f"{run_dir}: finished before ({reason}); nothing to resume", file=sys.stderr)
+    _print_result(run_dir, result)
+    return True
 
 
 def _print_result(out_dir: Path, result: dict) -> None:
@@ -323,6 +339,8 @@ def master(
         raise BadInput("give --listen ENDPOINT (or --connect, or --zenoh-config)")
     if resume is not None:
         spec = _resumed_spec(ctx, resume, task)
+        if _said_finished(resume):
+            return
         out_dir = resume
     else:
         spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)

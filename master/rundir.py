@@ -196,6 +196,22 @@ def read_json(path: Path) -> Any:
         raise BadInput(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
 
 
+#: the stop reasons of a run that ended before its own end: ``--resume`` continues it
+UNFINISHED_STOPS = frozenset({"", "interrupted", "failed"})
+
+
+def finished_summary(run_dir: Path) -> dict[str, Any] | None:
+    """The summary of the run in ``run_dir`` if that run has ended for good (its goal met or
+    a budget spent), else None: a run interrupted or failed, or killed before its summary."""
+    path = Path(run_dir) / SUMMARY
+    if not path.exists():
+        return None
+    summary = read_json(path)
+    if not isinstance(summary, dict) or summary.get("stop_reason") in UNFINISHED_STOPS:
+        return None
+    return summary
+
+
 def read_events(path: Path) -> list[dict[str, Any]]:
     """Events of a run directory (the last line may be torn if the run was killed)."""
     rows = []

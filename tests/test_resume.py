@@ -62,12 +62,17 @@ def test_a_killed_serial_run_resumes_to_the_uninterrupted_history(tmp_path):
     assert len(jobs) == len(set(jobs))
     # the per-point outputs (100 x 20 x 2000 floats, 32 MB) are recomputed, not stored
     assert (cut / "checkpoint.pkl").stat().st_size < 2_000_000
-    # resumed once more, the finished run runs nothing and logs nothing after its end
-    log = (cut / "events.jsonl").read_bytes()
+    # resumed once more, the finished run runs nothing and leaves its files as its end did,
+    # whether resumed by evo run or by evo master (which then opens no session)
+    files = {p.name: p.read_bytes() for p in cut.iterdir()}
     again = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
-    assert again.returncode == 0, again.stderr
-    assert (cut / "events.jsonl").read_bytes() == log
-    assert summary(cut)["evaluations"] == b["evaluations"]
+    served = evo("master", "symreg", "--run-id", "again", "--resume", str(cut),
+                 "--listen", "tcp/127.0.0.1:9", "--quiet")  # fmt: skip
+    for answer in (again, served):
+        assert answer.returncode == 0, answer.stderr
+        assert "finished before (generations); nothing to resume" in answer.stderr
+        assert f"evaluations={b['evaluations']}" in answer.stdout
+    assert {p.name: p.read_bytes() for p in cut.iterdir()} == files
 
 
 def test_a_second_run_into_a_run_directory_is_refused_and_leaves_it_untouched(tmp_path):
