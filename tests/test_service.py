@@ -161,6 +161,18 @@ def test_cheap_jobs_results_travel_one_message_per_batch(tmp_path, monkeypatch):
     assert all(w.stats.result_messages == w.stats.jobs for w in workers)
 
 
+def test_a_batch_that_outlasts_its_time_sends_each_result_as_it_is_finished(tmp_path, monkeypatch):
+    """Results of a batch wait for its later jobs only for BATCH_S: with none to spare, every
+    job of a batch of eight goes back in its own message, and the master gets them all."""
+    monkeypatch.setattr(worker_service, "BATCH_S", 0.0)
+    monkeypatch.setattr(Worker, "_want", lambda self, max_jobs, held=0: 8)
+    summary, workers = serve(tmp_path, {"budget.evaluations": "60", "threshold": "0.99"})
+    assert summary["evaluations"] == 60 and summary["dropped_messages"] == 0
+    jobs = sum(w.stats.jobs for w in workers)
+    batches = sum(w.stats.job_batches for w in workers)
+    assert sum(w.stats.result_messages for w in workers) == jobs > batches, (jobs, batches)
+
+
 class _LosesAReply(Worker):
     """Drops the jobs of its first batch as if their reply had come after its wait for it
     ended: it still holds its liveliness token and goes on working."""
