@@ -18,7 +18,7 @@ from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
-from evo_iupg.common.transport.wire import decode, encode
+from evo_iupg.common.transport.wire import GENOME_ENCODING_ADVICE, genome_as_sent
 from evo_iupg.master.crowding import DeterministicCrowding
 from evo_iupg.master.pareto_ga import ParetoShapingGA
 from evo_iupg.master.progress import Progress
@@ -171,14 +171,13 @@ def _check_genome_encoding(task: Task, name: str) -> None:
     task whose genomes cannot be encoded would fail there, after the run (its own generator:
     the run's is untouched)."""
     try:
-        encoded = task.encode_genome(task.random_genome(np.random.default_rng(0)))
-        json.dumps(encoded, default=json_default)  # as best.json and the log write it
-        _, body = decode(encode("jobs", "check", {"genome": encoded}), "check")  # as jobs travel
-        task.decode_genome(body["genome"])
+        genome = task.random_genome(np.random.default_rng(0))
+        json.dumps(task.encode_genome(genome), default=json_default)  # as best.json has it
+        genome_as_sent(task, genome)
     except Exception as exc:
         raise BadInput(
-            f"task {name}: a random genome cannot be encoded ({one_line(exc)}); a genome that "
-            "is not an array of numbers needs its own encode_genome and decode_genome"
+            f"task {name}: a random genome cannot be encoded ({one_line(exc)}); "
+            f"{GENOME_ENCODING_ADVICE}"
         ) from None
 
 

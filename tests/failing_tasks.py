@@ -74,3 +74,15 @@ class DictGenomeTask(SyntheticTask):
 
     def episode(self, genome, env_id, rng):
         return super().episode(genome["levels"], env_id, rng)
+
+
+class EdgeKeyedTask(SyntheticTask):
+    """Encodes a genome as connection weights keyed by (source, target), as a network's
+    genome often is: decoded straight back it is whole, but a message turns the tuple keys
+    into lists, which no map can hold, so no worker could ever receive it."""
+
+    def encode_genome(self, genome):
+        return {(0, i): float(x) for i, x in enumerate(genome)}
+
+    def decode_genome(self, data):
+        return np.array([data[key] for key in sorted(data)])

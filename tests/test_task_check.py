@@ -6,7 +6,7 @@ import pytest
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.task_check import check_task
 from evo_iupg.master.run import build, resolve_spec
-from failing_tasks import DictGenomeTask
+from failing_tasks import DictGenomeTask, EdgeKeyedTask
 from synthetic import SyntheticTask
 
 
@@ -94,6 +94,8 @@ class TooLong(SyntheticTask):
         (TooHighInAMiddleEnvironment, "in environment 2 yielded 1.5 for objective 0: it exceeds"),
         (NotANumber, "yielded nan for objective 0: it exceeds hmax 1.0 or is not a number"),
         (DictGenomeTask, "encode_genome/decode_genome fail on a random genome (TypeError"),
+        # survives a plain round trip, but not the message that takes it to a worker
+        (EdgeKeyedTask, "encode_genome/decode_genome fail on a random genome (WireError"),
         # not blamed on the genome encoding as well
         (NondeterministicEveryTime, "other values"),
     ],

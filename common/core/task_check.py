@@ -19,6 +19,9 @@ from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.task import Task
 
+# the contract includes how a genome travels to a worker
+from evo_iupg.common.transport.wire import GENOME_ENCODING_ADVICE, genome_as_sent
+
 _NO_STOPPING = Stopping(within=False, between=False)
 
 
@@ -78,13 +81,13 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
 
 
 def _decoded(task: Task, genome: Any) -> tuple[Any, list[str]]:
-    """The genome after an encoding round trip (None if it fails) and the problem found."""
+    """The genome as a worker receives it (None if that fails) and the problem found."""
     try:
-        return task.decode_genome(task.encode_genome(genome)), []
+        return genome_as_sent(task, genome), []
     except Exception as exc:
         return None, [
-            f"encode_genome/decode_genome fail on a random genome ({one_line(exc)}): a genome "
-            "that is not an array of numbers needs its own encode_genome and decode_genome"
+            f"encode_genome/decode_genome fail on a random genome ({one_line(exc)}): "
+            f"{GENOME_ENCODING_ADVICE}"
         ]
 
 

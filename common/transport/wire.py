@@ -24,6 +24,7 @@ import msgpack
 import numpy as np
 from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
+from evo_iupg.common.core.task import Task
 
 SCHEMA_VERSION = 4  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
 # 4: so do results ("results")
@@ -96,6 +97,19 @@ def decode(
 
 
 # ---------------------------------------------------------------------- payloads
+#: what a task whose genomes cannot travel is told
+GENOME_ENCODING_ADVICE = (
+    "a genome that is not an array of numbers needs its own encode_genome and decode_genome"
+)
+
+
+def genome_as_sent(task: Task, genome: Any) -> Any:
+    """The genome a worker decodes from a job that carries ``genome``: encoded by the task,
+    through a message and back, decoded by the task. Raises what fails on the way."""
+    _, body = decode(encode("jobs", "", {"genome": task.encode_genome(genome)}), "")
+    return task.decode_genome(body["genome"])
+
+
 def job_to_wire(job: Job, genome: Any) -> dict[str, Any]:
     return {
         "job_id": job.job_id,
