@@ -151,6 +151,15 @@ ZenohConfigOpt = Annotated[Path | None, typer.Option(help="zenoh config file (JS
 LeaseOpt = Annotated[int | None, typer.Option(min=1, help="zenoh link lease (ms)")]
 
 
+def _program_of(command: Any) -> typer.Typer:
+    """``command`` alone, as a program of its own (evo-master, evo-worker, evo-router)."""
+    program = typer.Typer(
+        add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
+    )
+    program.command()(command)
+    return program
+
+
 @app.callback()
 def _root() -> None:
     """Evolution with provably safe early stopping (Bongard 2011)."""
@@ -358,10 +367,7 @@ def master(
 
 
 app.command("master")(master)
-master_app = typer.Typer(
-    add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
-)
-master_app.command()(master)
+master_app = _program_of(master)
 
 
 def worker(
@@ -455,10 +461,7 @@ def worker(
 
 
 app.command("worker")(worker)
-worker_app = typer.Typer(
-    add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
-)
-worker_app.command()(worker)
+worker_app = _program_of(worker)
 
 
 def master_main() -> int:
@@ -693,10 +696,7 @@ def router(
 
 
 app.command("router")(router)
-router_app = typer.Typer(
-    add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None
-)
-router_app.command()(router)
+router_app = _program_of(router)
 
 
 def router_main() -> int:
