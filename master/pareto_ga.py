@@ -287,14 +287,8 @@ class ParetoShapingGA(Search):
         self.counters.account(len(job.envs), result)
         if result.epoch != self.epoch:
             self.counters.discarded_results += 1
-            self._event(
-                "dropped_result",
-                job_id=result.job_id,
-                attempt=result.attempt,
-                worker=result.worker,
-                reason="stale epoch",
-                steps_simulated=result.steps_simulated,  # counted: the log sums to the summary
-            )
+            # its steps are counted: the log sums to the summary
+            self._log_drop(result, "stale epoch", steps_simulated=result.steps_simulated)
             if member.genome_id == result.genome_id:
                 self._make_stale(slot)
             self._check_budget()

@@ -196,17 +196,26 @@ class Search(ABC):
         """The in-flight job a result answers, or None (counted and logged as a drop)."""
         job = self.jobs.get(result.job_id)
         if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
-            self.counters.unknown_results += 1
-            self.counters.add_dropped_cpu(result)
-            self._event(
-                "dropped_result",
-                job_id=result.job_id,
-                attempt=result.attempt,
-                worker=result.worker,
-                reason="unknown or duplicate",
-            )
+            self.drop_unknown(result, "unknown or duplicate")
             return None
         return job
+
+    def drop_unknown(self, result: Result, reason: str) -> None:
+        """Count and log a result that answers no job in flight (late, duplicate, of another
+        master); the CPU it cost still counts."""
+        self.counters.unknown_results += 1
+        self.counters.add_dropped_cpu(result)
+        self._log_drop(result, reason)
+
+    def _log_drop(self, result: Result, reason: str, /, **data: Any) -> None:
+        self._event(
+            "dropped_result",
+            job_id=result.job_id,
+            attempt=result.attempt,
+            worker=result.worker,
+            reason=reason,
+            **data,
+        )
 
     def _check_budget(self) -> None:
         n = self.counters.evaluations

@@ -350,17 +350,7 @@ class MasterService:
     def _on_result(self, result: Result) -> None:
         if result.issuer != self.issuer:
             # a job of a dead predecessor: its id may now name another job
-            self.search.counters.unknown_results += 1
-            self.search.counters.add_dropped_cpu(result)
-            self.search.events.append(
-                {
-                    "type": "dropped_result",
-                    "job_id": result.job_id,
-                    "attempt": result.attempt,
-                    "worker": result.worker,
-                    "reason": "other master",
-                }
-            )
+            self.search.drop_unknown(result, "other master")
             return
         entry = self.in_flight.get(result.job_id)
         if entry is not None and entry.job.attempt == result.attempt:

@@ -10,9 +10,10 @@ import msgpack
 import pytest
 import zenoh
 from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.jobs import Result
 from evo_iupg.common.transport import session
 from evo_iupg.common.transport.session import Keys, open_session, session_config
-from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode
+from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode, results_to_wire
 from evo_iupg.master import service
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
@@ -89,6 +90,33 @@ def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
     assert saved["dropped_messages"] == summary["dropped_messages"]
     # each worker saw the bad fronts while it was evaluating, or never polled: either way alive
     assert all(w.stats.jobs > 0 for w in workers)
+
+
+def test_a_result_of_a_dead_masters_job_is_dropped_counted_and_its_cpu_kept(tmp_path):
+    """A resumed master reuses its dead predecessor's job ids: a late result of one of those
+    jobs names the old issuer and is dropped, whatever job now has its id."""
+    late = Result(0, 0, 0, 0, 0, (0,), {0: [0.9, 0.9]}, {0: 4}, None, None, 4, cpu_s=1000.0,
+                  worker="ghost", issuer="dead-master")  # fmt: skip
+
+    def predecessor(endpoint, keys):
+        session = open_session(session_config("client", [], [endpoint]))
+        try:
+            time.sleep(0.3)
+            data = encode("results", keys.run_id, results_to_wire([late]))
+            session.put(keys.result, data, congestion_control=zenoh.CongestionControl.BLOCK)
+        finally:
+            session.close()
+
+    summary, _ = serve(
+        tmp_path, {"budget.evaluations": "60", "threshold": "0.99"}, before_run=predecessor
+    )
+    assert summary["evaluations"] == 60 and summary["dropped_messages"] == 0
+    drops = [e for e in read_events(tmp_path / "run") if e["type"] == "dropped_result"]
+    assert [(e["reason"], e["worker"], e["job_id"]) for e in drops if e["worker"] == "ghost"] == [
+        ("other master", "ghost", 0)
+    ]
+    assert summary["dropped_results"] >= 1
+    assert summary["cpu_s"] >= 1000.0  # the CPU the dropped result cost counts for the budget
 
 
 def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
