@@ -52,6 +52,7 @@ CAPACITY_S = 5.0  # workers kept waiting by the population this long on end: say
 DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" at least this long,
 DONE_WAIT_S = 5.0  # and until every worker still there has left, at most this long
 MAX_JOB_FAILURES = 3  # a genome whose evaluation raised this often ends the run
+STEP_S = 0.05  # the longest the loop handles messages before its chores (see _step)
 
 
 @dataclass
@@ -270,6 +271,10 @@ class MasterService:
             item = self.inbox.get(timeout=timeout)
         except queue.Empty:
             item = None
+        # what arrives is handled for at most STEP_S before the chores below: a master that
+        # cannot keep up would otherwise never get to them (no checkpoint, no Ctrl-C, no
+        # lease expiry, no front) while its inbox never empties
+        until = time.perf_counter() + STEP_S
         while item is not None:
             self._handle(*item)
             if self.search.done:
@@ -278,6 +283,8 @@ class MasterService:
                 # a worker waits: answer it before the next results are told, or a steady
                 # stream of results would keep it waiting while its core sits idle
                 self._dispatch(time.perf_counter())
+            if time.perf_counter() >= until:
+                break
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:

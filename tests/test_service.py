@@ -119,6 +119,27 @@ def test_a_result_of_a_dead_masters_job_is_dropped_counted_and_its_cpu_kept(tmp_
     assert summary["cpu_s"] >= 1000.0  # the CPU the dropped result cost counts for the budget
 
 
+def test_a_flooded_inbox_does_not_keep_the_master_from_its_chores(tmp_path):
+    """A master that cannot keep up still checkpoints (and reads Ctrl-C, expires leases,
+    publishes the front) between bounded slices of what arrives."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(TASK, "tiny", "both", None, {"budget.evaluations": "30"}, seed=3)
+    keys = Keys("flood")
+    master = MasterService(
+        spec, tmp_path / "run", keys, session_config("peer", [endpoint], []), show_progress=False
+    )
+    try:
+        beat = encode("heartbeat", "flood", {"worker": "w", "job_id": 0, "attempt": 0})
+        for _ in range(200_000):  # seconds of work, more than one slice
+            master.inbox.put(("heartbeat", beat))
+        master._next_checkpoint = 0.0  # due
+        master._step(timeout=0.0)
+        assert (tmp_path / "run" / "checkpoint.pkl").exists()
+        assert master.inbox.qsize() > 0  # it did not wait for the inbox to empty
+    finally:
+        master.close()
+
+
 def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     creds = tmp_path / "credentials.txt"
     creds.write_text("worker:right-password\n")
