@@ -178,6 +178,14 @@ class DeterministicCrowding(Search):
         job = self._matching_job(result)
         if job is None:
             return
+        missing = [env for env in result.values if result.extras.get(env) is None]
+        if result.stopped is None and missing:
+            # the distance that pairs children with parents compares these outputs; said
+            # before anything changes, so the job stays out and a resume evaluates it again
+            raise RunFailed(
+                f"task {self.task.name}: its episode on point {missing[0]} returned no outputs, "
+                "which deterministic crowding's distance compares (evo check reports it)"
+            )
         del self.jobs[result.job_id]
         role, index = self._target_of_job.pop(result.job_id)
         ind = self.population[index] if role == "member" else self._children[index]
@@ -186,13 +194,6 @@ class DeterministicCrowding(Search):
         c.account(len(job.envs), result)
         ind.values.update(result.values)
         ind.outputs.update(result.extras)
-        missing = [env for env in result.values if result.extras.get(env) is None]
-        if result.stopped is None and missing:
-            # the distance that pairs children with parents compares these outputs
-            raise RunFailed(
-                f"task {self.task.name}: its episode on point {missing[0]} returned no outputs, "
-                "which deterministic crowding's distance compares (evo check reports it)"
-            )
         if result.stopped is not None:
             c.stopped_evaluations += 1
             ind.stopped = True

@@ -107,6 +107,24 @@ class HistoryHash:
         return self._digest.hex()
 
 
+def misfit(job: Job, result: Result, objectives: int) -> str | None:
+    """Why ``result`` cannot answer ``job`` (None: it can). Checked before a result changes
+    anything: one from a worker running other task code must not reach the front."""
+    envs = set(result.values)
+    if not envs <= set(job.training_set):
+        return f"values for environments {sorted(envs - set(job.training_set))} not trained on"
+    if result.stopped is None and not set(job.envs) <= envs:
+        return f"no values for environments {sorted(set(job.envs) - envs)} of the job"
+    if any(len(v) != objectives for v in result.values.values()):
+        return f"values that are not of {objectives} objectives"
+    if result.stopped is not None and len(result.stopped.bound) != objectives:
+        return f"a stop's bound that is not of {objectives} objectives"
+    fd = result.first_dominated
+    if fd is not None and not 0 <= fd[0] < len(job.envs):
+        return f"first dominated at environment position {fd[0]} of {len(job.envs)}"
+    return None
+
+
 class Search(ABC):
     """The base of every search: ask, tell, requeue, done, best, status.
 
@@ -197,6 +215,11 @@ class Search(ABC):
         job = self.jobs.get(result.job_id)
         if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
             self.drop_unknown(result, "unknown or duplicate")
+            return None
+        why = misfit(job, result, len(self.task.objectives))
+        if why is not None:  # another task's code, or a corrupted message: evaluated again
+            self.drop_unknown(result, f"does not fit its job: {why}")
+            self.requeue(job.job_id, "its result did not fit", result.worker)
             return None
         return job
 

@@ -33,6 +33,7 @@ from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.core.task import Task
 from evo_iupg.common.transport.session import Keys, open_session
 from evo_iupg.common.transport.wire import (
+    MALFORMED,
     WireError,
     decode,
     encode,
@@ -236,19 +237,41 @@ class MasterService:
                     self.progress.update(
                         self.search, workers_alive=len(self.workers_seen - self.gone)
                     )
-        finally:
-            self.rundir.log(self.search.drain_events())
-            self.checkpoint()
-            if not interrupted:
-                self._say_done()
-            result = self.summary()
-            self.rundir.write_summary(result)
-            self.rundir.write_best(self.search.best())
+        except RunFailed:  # a write that failed: the state is whole
+            self._end(interrupted)
+            raise
+        except Exception:
+            # a bug met mid-step may have left the state half changed: the last periodic
+            # checkpoint (taken between steps) is kept, and the workers are not told the run
+            # is done, so that they wait for the master --resume brings back
+            log.error(
+                "the run stopped on an unexpected error; its last checkpoint in %s is kept "
+                "(--resume continues from it) and its workers wait for a master",
+                self.out,
+            )
+            raise
+        except BaseException:  # Ctrl-C where no signal handler could be set (not the main thread)
+            self._end(interrupted=True)
+            raise
+        self._end(interrupted)
         if interrupted:
             raise KeyboardInterrupt
         if self.failure is not None:
             raise RunFailed(f"{self.failure} (checkpoint in {self.out})")
-        return result
+        return self._result
+
+    def _end(self, interrupted: bool) -> None:
+        """The run's files as it ends, and the workers told (unless it was interrupted: a
+        resumed master will want them)."""
+        try:
+            self.rundir.log(self.search.drain_events())
+            self.checkpoint()
+        finally:  # a disk that filled up at the end must not strand the workers
+            if not interrupted:
+                self._say_done()
+        self._result = self.summary()
+        self.rundir.write_summary(self._result)
+        self.rundir.write_best(self.search.best())
 
     def summary(self) -> dict[str, Any]:
         result = summary(self.spec, self.search, self.counters.dropped_messages)
@@ -331,7 +354,7 @@ class MasterService:
             _, body = decode(payload.to_bytes(), self.keys.run_id, {"hello"})
             worker = str(body["worker"])
             want = max(1, min(MAX_BATCH, int(body.get("want", 1))))
-        except (WireError, KeyError, TypeError, ValueError, AttributeError) as err:
+        except (WireError, *MALFORMED) as err:
             self._drop("hello", err)
             query.drop()
             return
@@ -403,7 +426,7 @@ class MasterService:
             _, body = decode(data, self.keys.run_id, {"heartbeat"})
             worker = str(body["worker"])
             int(body["job_id"]), int(body["attempt"])
-        except (WireError, KeyError, TypeError, ValueError) as err:
+        except (WireError, *MALFORMED) as err:
             self._drop("heartbeat", err)
             return
         # a busy worker keeps all its leases alive, the prefetched job's too
@@ -419,7 +442,7 @@ class MasterService:
             job_id = None if body["job_id"] is None else int(body["job_id"])
             attempt = None if body["attempt"] is None else int(body["attempt"])
             genome_id = None if body["genome_id"] is None else int(body["genome_id"])
-        except (WireError, KeyError, TypeError, ValueError) as err:
+        except (WireError, *MALFORMED) as err:
             self._drop("failure", err)
             return
         self.counters.failures += 1

@@ -214,3 +214,24 @@ def test_the_kept_overwrite_pool_is_the_pool_by_definition_at_every_job():
     kept = ga._overwritable().copy()
     del ga.__dict__["_pool_mask"]
     assert np.array_equal(ga._overwritable(), kept) and kept.any()
+
+
+def test_a_result_that_does_not_fit_its_job_changes_nothing_and_the_job_goes_out_again():
+    """A worker running other task code (another objective count) must not reach the front:
+    the result is dropped and counted, and the job is handed out again."""
+    s = spec()
+    task, ga = build(s)
+    job = ga.ask()
+    result = evaluate(task, job, s.seed, s.stopping)
+    env = next(iter(result.values))
+    result.values[env] = [*result.values[env], 0.5]  # one objective too many
+    evaluations, front = ga.counters.evaluations, ga.front_matrix().copy()
+    ga.tell(result)
+    assert ga.counters.evaluations == evaluations and ga.counters.unknown_results == 1
+    assert np.array_equal(ga.front_matrix(), front)
+    drop = [e for e in ga.drain_events() if e["type"] == "dropped_result"]
+    assert len(drop) == 1 and "values that are not of 2 objectives" in drop[0]["reason"]
+    again = ga.ask()
+    assert (again.genome_id, again.attempt) == (job.genome_id, job.attempt + 1)
+    ga.tell(evaluate(task, again, s.seed, s.stopping))  # the right answer is taken
+    assert ga.counters.evaluations == evaluations + 1

@@ -60,12 +60,19 @@ def test_every_job_is_evaluated_exactly_once(tmp_path):
 
 
 def test_bad_messages_on_every_key_are_dropped_and_counted(tmp_path):
+    an_array = {"__nd__": ["<i8", [2], bytes(16)]}  # decoded as a numpy array of two
     bad = [
         b"\x00garbage",
         msgpack.packb({"v": SCHEMA_VERSION + 7, "run": "t2", "kind": "results", "body": {}}),
         encode("results", "someone-else", {"results": [{"job_id": 1}]}),
         encode("results", "t2", {"results": [{"job_id": "not a result"}]}),
         encode("hello", "t2", {"worker": "rogue", "want": "many"}),
+        # an infinity where an integer belongs, and envelopes whose fields are not plain values
+        encode("hello", "t2", {"worker": "rogue", "want": float("inf")}),
+        encode("heartbeat", "t2", {"worker": "rogue", "job_id": float("inf"), "attempt": 0}),
+        encode("results", "t2", {"results": [{"job_id": float("inf")}]}),
+        msgpack.packb({"v": SCHEMA_VERSION, "run": "t2", "kind": ["results"], "body": {}}),
+        msgpack.packb({"v": an_array, "run": "t2", "kind": "results", "body": {}}),
     ]
 
     def rogue(endpoint, keys):

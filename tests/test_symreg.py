@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from evo_iupg.common.core.errors import BadInput, RunFailed
 from evo_iupg.common.core.evaluator import evaluate
+from evo_iupg.common.core.jobs import Stopping
 from evo_iupg.common.core.task import load_task_class
 from evo_iupg.common.tasks.symreg import ADD, CONST, COS, SIN, SymbolicRegressionTask, Tree, X, grow
 from evo_iupg.common.tasks.symreg import evaluate_tree as run_tree
@@ -143,3 +144,18 @@ def test_a_crowding_run_whose_episodes_return_no_outputs_ends_in_one_line(tmp_pa
     with pytest.raises(RunFailed, match=r"on point \d+ returned no outputs, which deterministic"):
         run_serial(spec, tmp_path / "run", show_progress=False)
     assert (tmp_path / "run" / "summary.json").exists()
+
+
+def test_a_crowding_result_without_outputs_leaves_its_job_out_for_a_resume():
+    """Said before the result changes anything: the job is still out, so the generation can
+    end once a mended task evaluates it again."""
+    task, search = build(
+        resolve_spec("failing_tasks:NoOutputsCrowding", "tiny", "both", None, {}, 1)
+    )
+    job = search.ask()
+    result = evaluate(task, job, 1, Stopping.parse("both"))
+    outstanding, evaluations = search._outstanding, search.counters.evaluations
+    with pytest.raises(RunFailed):
+        search.tell(result)
+    assert job.job_id in search.jobs
+    assert (search._outstanding, search.counters.evaluations) == (outstanding, evaluations)

@@ -45,6 +45,7 @@ from evo_iupg.common.transport.session import (
     open_session,
 )
 from evo_iupg.common.transport.wire import (
+    MALFORMED,
     CampaignState,
     WireError,
     campaign_state_from_wire,
@@ -255,7 +256,7 @@ class Worker:
             self._stopping = Stopping.parse(spec["stopping"])
             self._seed = int(spec["config"]["seed"])
             task_name, config = str(spec["task"]), spec["config"]
-        except (BadInput, KeyError, TypeError, ValueError) as err:
+        except (BadInput, *MALFORMED) as err:
             self._drop("config", err)
             return False
         try:
@@ -373,7 +374,7 @@ class Worker:
         jobs = []
         try:
             items = list(body["jobs"])
-        except (KeyError, TypeError) as err:
+        except MALFORMED as err:
             self._drop("jobs", WireError(f"no job list: {err}"))
             return jobs
         for item in items:
@@ -468,7 +469,7 @@ class Worker:
                 _, body = decode(sample.payload.to_bytes(), self.keys.run_id, {"front"})
                 epoch, base, version = int(body["epoch"]), int(body["base"]), int(body["version"])
                 matrix = np.asarray(body["matrix"], dtype=np.float64)
-            except (WireError, KeyError, TypeError, ValueError) as err:
+            except (WireError, *MALFORMED) as err:
                 self._drop("front", err)
                 return None
             if epoch != job.epoch or base != job.base or version <= seen:

@@ -50,6 +50,11 @@ class WireError(ValueError):
     """A message that cannot be accepted: malformed, another version, another run, wrong kind."""
 
 
+#: what reading a malformed body raises: a missing key, a value of the wrong type or shape, an
+#: infinity where an integer belongs (int(inf) is an OverflowError)
+MALFORMED = (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError)
+
+
 def _default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return {_ND: [obj.dtype.str, list(obj.shape), obj.tobytes()]}
@@ -86,6 +91,8 @@ def decode(
         raise WireError(f"malformed message ({type(exc).__name__})") from None
     if not isinstance(message, dict) or not {"v", "run", "kind", "body"} <= message.keys():
         raise WireError("malformed message (not an evo envelope)")
+    if not all(isinstance(message[key], t) for key, t in (("v", int), ("run", str), ("kind", str))):
+        raise WireError("malformed message (its version, run or kind is not a plain value)")
     if message["v"] != SCHEMA_VERSION:
         raise WireError(f"schema version {message['v']!r}, expected {SCHEMA_VERSION}")
     if message["run"] != run_id:
@@ -153,7 +160,7 @@ def job_from_wire(body: dict[str, Any], decode_genome: Any) -> Job:
             rule=check_rule(str(body["rule"])),
             orders={str(k): tuple(int(e) for e in v) for k, v in body["orders"].items()},
         )
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+    except MALFORMED as exc:
         raise WireError(f"malformed job ({type(exc).__name__}: {exc})") from None
 
 
@@ -212,7 +219,7 @@ def result_from_wire(body: dict[str, Any]) -> Result:
             issuer=str(body["issuer"]),
             steps_by_order={str(k): int(v) for k, v in body["steps_by_order"].items()},
         )
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+    except MALFORMED as exc:
         raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None
 
 
@@ -225,7 +232,7 @@ def results_from_wire(body: Any) -> tuple[list[Result], list[WireError]]:
     entry costs only itself, the others are used."""
     try:
         items = list(body["results"])
-    except (KeyError, TypeError) as exc:
+    except MALFORMED as exc:
         return [], [WireError(f"malformed results ({type(exc).__name__}: {exc})")]
     results: list[Result] = []
     errors: list[WireError] = []
@@ -277,5 +284,5 @@ def campaign_state_from_wire(body: Any) -> CampaignState:
             position=int(body["position"]),
             total=int(body["total"]),
         )
-    except (KeyError, TypeError, ValueError) as exc:
+    except MALFORMED as exc:
         raise WireError(f"malformed campaign state ({type(exc).__name__}: {exc})") from None
