@@ -568,7 +568,16 @@ class MasterService:
         epoch, base, version, matrix = live
         if version == self._published_version:
             return
-        body = {"epoch": epoch, "base": base, "version": version, "matrix": matrix}
+        # the issuer: a worker that outlived this master's dead predecessor may still hold its
+        # last front, of the same epoch and base and a higher version, which may dominate what
+        # this master's history never reached
+        body = {
+            "epoch": epoch,
+            "base": base,
+            "version": version,
+            "matrix": matrix,
+            "issuer": self.issuer,
+        }
         self._front_pub.put(encode("front", self.keys.run_id, body))
         self._published_version = version
 

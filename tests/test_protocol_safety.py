@@ -188,3 +188,43 @@ def test_what_a_master_remembers_sending_a_worker_forgets_jobs_no_longer_out(tmp
         assert list(master.sent_to["W"]) == [(j.job_id, j.attempt) for j in again]
     finally:
         master.close()
+
+
+def test_a_worker_never_stops_a_job_against_a_front_of_another_master(tmp_path):
+    """A worker that outlived a master may still hold that master's last front, of the same
+    epoch and base as the resumed master's checkpoint and a higher version: it must wait for
+    a front of the master that issued its job."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    keys = Keys("issuer")
+    site = open_session(session_config("peer", [endpoint], []))
+    worker = Worker(keys, session_config("client", [], [endpoint]), "w", get_timeout_s=1.0)
+    try:
+        job = Job(4000, 12000, None, 2, 7, (0,), (0,), bar=np.array([[0.5, 0.5]]),
+                  front_version=900, issuer="resumed")  # fmt: skip
+        poll = worker._bar_source(job)
+
+        def front(issuer: str, version: int, rows: list) -> bytes:
+            body = {"epoch": 2, "base": 7, "version": version, "matrix": np.array(rows),
+                    "issuer": issuer}  # fmt: skip
+            return encode("front", "issuer", body)
+
+        seen = []
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not seen:
+            # the dead master's newest front, then (once that has had time to arrive) the
+            # resumed master's own
+            site.put(keys.front, front("dead", 950, [[0.9, 0.9]]))
+            time.sleep(0.05)
+            got = poll()
+            if got is not None:
+                seen.append(got.tolist())
+                break
+            site.put(keys.front, front("resumed", 901, [[0.6, 0.6]]))
+            time.sleep(0.05)
+            got = poll()
+            if got is not None:
+                seen.append(got.tolist())
+        assert seen == [[[0.6, 0.6]]], seen
+    finally:
+        worker.close()
+        site.close()

@@ -455,8 +455,8 @@ class Worker:
         return tick
 
     def _bar_source(self, job: Job) -> Callable[[], np.ndarray | None]:
-        """Polled after every step: a front newer than the job's bar, of the job's epoch and
-        base, or None. Within one (epoch, base) the front only grows its dominated region."""
+        """Polled after every step: a front newer than the job's bar, of the job's master, epoch
+        and base, or None. Within one (epoch, base) the front only grows its dominated region."""
         seen = job.front_version
         try_recv = self._front.try_recv
 
@@ -469,11 +469,14 @@ class Worker:
                 _, body = decode(sample.payload.to_bytes(), self.keys.run_id, {"front"})
                 epoch, base, version = int(body["epoch"]), int(body["base"]), int(body["version"])
                 matrix = np.asarray(body["matrix"], dtype=np.float64)
+                issuer = str(body.get("issuer", ""))
             except (WireError, *MALFORMED) as err:
                 self._drop("front", err)
                 return None
-            if epoch != job.epoch or base != job.base or version <= seen:
-                return None  # another epoch's, base's, or an older front is never used
+            if issuer != job.issuer or epoch != job.epoch or base != job.base or version <= seen:
+                # another master's (a dead predecessor's), another epoch's or base's, or an
+                # older front is never used
+                return None
             seen = version
             return matrix
 
