@@ -198,33 +198,33 @@ def test_a_worker_never_stops_a_job_against_a_front_of_another_master(tmp_path):
     keys = Keys("issuer")
     site = open_session(session_config("peer", [endpoint], []))
     worker = Worker(keys, session_config("client", [], [endpoint]), "w", get_timeout_s=1.0)
-    try:
-        job = Job(4000, 12000, None, 2, 7, (0,), (0,), bar=np.array([[0.5, 0.5]]),
-                  front_version=900, issuer="resumed")  # fmt: skip
-        poll = worker._bar_source(job)
 
-        def front(issuer: str, version: int, rows: list) -> bytes:
-            body = {"epoch": 2, "base": 7, "version": version, "matrix": np.array(rows),
-                    "issuer": issuer}  # fmt: skip
-            return encode("front", "issuer", body)
+    def job(issuer: str) -> Job:
+        return Job(4000, 12000, None, 2, 7, (0,), (0,), bar=np.array([[0.5, 0.5]]),
+                   front_version=900, issuer=issuer)  # fmt: skip
 
-        seen = []
+    def first_front(poll, issuer: str, rows: list) -> list | None:
+        body = {"epoch": 2, "base": 7, "version": 950, "matrix": np.array(rows), "issuer": issuer}
         deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and not seen:
-            # the dead master's newest front, then (once that has had time to arrive) the
-            # resumed master's own
-            site.put(keys.front, front("dead", 950, [[0.9, 0.9]]))
+        while time.monotonic() < deadline:
+            site.put(keys.front, encode("front", "issuer", body))
             time.sleep(0.05)
             got = poll()
             if got is not None:
-                seen.append(got.tolist())
-                break
-            site.put(keys.front, front("resumed", 901, [[0.6, 0.6]]))
+                return got.tolist()
+        return None
+
+    try:
+        # the dead master's job takes its own front: fronts reach this worker
+        assert first_front(worker._bar_source(job("dead")), "dead", [[0.9, 0.9]]) == [[0.9, 0.9]]
+        resumed = worker._bar_source(job("resumed"))
+        body = {"epoch": 2, "base": 7, "version": 950, "matrix": np.array([[0.9, 0.9]]),
+                "issuer": "dead"}  # fmt: skip
+        for _ in range(5):  # the dead master's last fronts, still on their way
+            site.put(keys.front, encode("front", "issuer", body))
             time.sleep(0.05)
-            got = poll()
-            if got is not None:
-                seen.append(got.tolist())
-        assert seen == [[[0.6, 0.6]]], seen
+            assert resumed() is None
+        assert first_front(resumed, "resumed", [[0.6, 0.6]]) == [[0.6, 0.6]]
     finally:
         worker.close()
         site.close()
