@@ -54,6 +54,8 @@ DONE_GRACE_S = 1.0  # after the run ends, keep telling askers "done" at least th
 DONE_WAIT_S = 5.0  # and until every worker still there has left, at most this long
 MAX_JOB_FAILURES = 3  # a genome whose evaluation raised this often ends the run
 STEP_S = 0.05  # the longest the loop handles messages before its chores (see _step)
+UNABLE_GRACE_S = 5.0  # no able worker this long, after one said it cannot: the run fails,
+UNABLE_LATELY_S = 60.0  # if one said so this recently (see _check_workers_can_run)
 
 
 @dataclass
@@ -113,7 +115,9 @@ class MasterService:
         # predecessor issued, whose ids it reuses
         self.issuer = uuid.uuid4().hex[:12]
         self.gone: set[str] = set()  # workers whose liveliness token went away
-        self.unable: dict[str, str] = {}  # worker -> why it cannot build the task
+        #: worker -> why it cannot build the task, and when it said so
+        self.unable: dict[str, tuple[str, float]] = {}
+        self._unable_since: float | None = None  # see _check_workers_can_run
         self.job_failures: dict[int, int] = {}  # genome -> failed evaluations
         self.failure: str | None = None  # set when the run cannot go on
         self._said_capacity = False  # see _check_capacity
@@ -313,6 +317,7 @@ class MasterService:
             except queue.Empty:
                 item = None
         now = time.perf_counter()
+        self._check_workers_can_run(now)
         self._expire_leases(now)
         # jobs first (a worker is waiting); a job's bar is the current front and it names the
         # version, so publishing after it cannot let a worker use an older front
@@ -333,9 +338,9 @@ class MasterService:
         elif kind == "joined":
             self.workers_seen.add(data)
             self.gone.discard(data)
+            self.unable.pop(data, None)  # a worker restarted under its id (mended?) asks again
         elif kind == "gone":
             self._on_worker_gone(data)
-            self._check_workers_can_run()
         elif kind == "failure":
             self._on_failure(data)
 
@@ -449,10 +454,13 @@ class MasterService:
         event = {"type": "failure", "worker": worker, "job_id": job_id, "error": error}
         self.search.events.append(event)
         if job_id is None:
-            self.unable[worker] = error
-            self._check_workers_can_run()
-            if self.failure is None:  # else the run's one error line says so
-                log.error("worker %s cannot run task %s: %s", worker, self.spec.task_name, error)
+            self.unable[worker] = (error, time.perf_counter())
+            log.warning(
+                "worker %s cannot run task %s: %s (the run goes on with the workers that can)",
+                worker,
+                self.spec.task_name,
+                error,
+            )
             return
         log.error("job %d failed on worker %s: %s", job_id, worker, error)
         entry = self.in_flight.get(job_id)
@@ -468,14 +476,27 @@ class MasterService:
                 f"{job_id} on worker {worker}: {error}"
             )
 
-    def _check_workers_can_run(self) -> None:
-        """Fail the run once every worker still there has said it cannot build the task."""
+    def _check_workers_can_run(self, now: float) -> None:
+        """Fail the run once, for UNABLE_GRACE_S on end, no worker that can build the task was
+        there while one that cannot has said so lately (or is still there). The grace lets
+        the able workers of a fresh start join; "lately" keeps a report of long ago from
+        failing a run whose workers are all away for a moment."""
         if not self.unable or self.failure is not None:
             return
-        able = self.workers_seen - self.gone - set(self.unable)
-        if not able:
-            worker, error = next(iter(self.unable.items()))
-            self.failure = f"no worker can run task {self.spec.task_name} ({worker}: {error})"
+        alive = self.workers_seen - self.gone
+        lately = [
+            w for w, (_, when) in self.unable.items() if w in alive or now - when < UNABLE_LATELY_S
+        ]
+        if alive - self.unable.keys() or not lately:
+            self._unable_since = None
+            return
+        if self._unable_since is None:
+            self._unable_since = now
+        if now - self._unable_since >= UNABLE_GRACE_S:
+            worker = lately[-1]
+            self.failure = (
+                f"no worker can run task {self.spec.task_name} ({worker}: {self.unable[worker][0]})"
+            )
 
     def _on_worker_gone(self, worker: str) -> None:
         self.gone.add(worker)

@@ -45,7 +45,10 @@ def test_worker_without_the_extra_says_so_and_the_master_ends(tmp_path):
     lines = worker.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot run task gym" in lines[0] and "[gym]" in lines[0]
     assert master.returncode == 1, err
-    (last,) = err.strip().splitlines()  # said once, not logged and then said again
+    # the worker's report as it comes, then the run's end, once no worker that can has come
+    # for a few seconds
+    first, last = err.strip().splitlines()
+    assert "worker w-nogym cannot run task gym" in first and "[gym]" in first
     assert "no worker can run task gym" in last and "w-nogym" in last and "[gym]" in last
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"] == "failed" and summary["failures"] == 1

@@ -147,6 +147,44 @@ def test_a_flooded_inbox_does_not_keep_the_master_from_its_chores(tmp_path):
         master.close()
 
 
+def test_a_worker_that_cannot_run_the_task_fails_the_run_only_while_no_able_one_is_there(
+    tmp_path,
+):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(TASK, "tiny", "both", None, {"budget.evaluations": "30"}, seed=3)
+    master = MasterService(
+        spec, tmp_path / "run", Keys("un"), session_config("peer", [endpoint], []),
+        show_progress=False,
+    )  # fmt: skip
+    body = {"worker": "x", "job_id": None, "attempt": None, "genome_id": None, "error": "no gym"}
+    cannot = encode("failure", "un", body)
+    grace, lately = service.UNABLE_GRACE_S, service.UNABLE_LATELY_S
+    try:
+        t0 = time.perf_counter()
+        master._handle("joined", "x")
+        master._handle("failure", cannot)
+        master._check_workers_can_run(t0)
+        master._handle("joined", "able")  # a fresh start: the able worker joins a bit later
+        master._check_workers_can_run(t0 + grace + 1)
+        assert master.failure is None
+        # long after the report, every worker away for a moment (a restart, a blip)
+        master._handle("gone", "x")
+        master._handle("gone", "able")
+        for dt in (0.0, grace + 1):
+            master._check_workers_can_run(t0 + lately + 1 + dt)
+        assert master.failure is None
+        master._handle("joined", "x")  # restarted under its id, perhaps mended: asked again
+        assert "x" not in master.unable
+        master._handle("failure", cannot)  # still unable, and nobody else there
+        now = time.perf_counter()
+        master._check_workers_can_run(now)
+        assert master.failure is None  # not yet: an able worker may be joining
+        master._check_workers_can_run(now + grace)
+        assert master.failure == "no worker can run task synthetic:SyntheticTask (x: no gym)"
+    finally:
+        master.close()
+
+
 def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     creds = tmp_path / "credentials.txt"
     creds.write_text("worker:right-password\n")
