@@ -155,13 +155,27 @@ class RunDir:
                 raise
 
     def events_size(self) -> int:
-        self.flush()
+        """The log's length, on the disk: a checkpoint that records it must not count events
+        a machine's crash could still take away."""
+        with self._writing(EVENTS) as ok:
+            if ok:
+                self._events.flush()
+                os.fsync(self._events.fileno())
         return (self.path / EVENTS).stat().st_size
 
     def truncate_events(self, offset: int) -> None:
         """Cut the log back to ``offset``: what follows describes work a restored state never
-        saw."""
+        saw. A log already shorter (its end never reached the disk) is said, not padded."""
         self.flush()
+        size = (self.path / EVENTS).stat().st_size
+        if size < offset:
+            print(
+                f"evo: {self.path / EVENTS} ends at {size} bytes, before the {offset} its "
+                "checkpoint counted (its end never reached the disk): the run goes on from the "
+                "checkpoint without those events",
+                file=sys.stderr,
+            )
+            return
         with open(self.path / EVENTS, "r+b") as fh:
             fh.truncate(offset)
 

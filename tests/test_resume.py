@@ -150,3 +150,22 @@ def test_full_disk_stops_the_run_in_one_line_and_it_resumes_after_room_is_made(
     done = summary(run_dir)
     assert done["stop_reason"] != "failed" and done["evaluations"] > 0
     assert len(evaluation_events(run_dir)) == done["evaluations"]  # every evaluation once
+
+
+def test_a_log_shorter_than_its_checkpoint_counted_is_said_and_not_padded(tmp_path, capsys):
+    from evo_iupg.master.rundir import RunDir
+
+    rundir = RunDir(tmp_path / "run")
+    rundir.write_config({"task": "synthetic"})
+    rundir.log([{"type": "start"}, {"type": "evaluation", "evaluations": 1}])
+    offset = rundir.events_size()
+    rundir.close()
+    log = tmp_path / "run" / "events.jsonl"
+    log.write_bytes(log.read_bytes()[:10])  # a machine's crash took the end
+    again = RunDir(tmp_path / "run", resume=True)
+    again.truncate_events(offset)
+    again.log([{"type": "resume"}])
+    again.close()
+    assert b"\0" not in log.read_bytes()
+    assert log.read_bytes().endswith(b'{"type":"resume"}\n')
+    assert f"before the {offset} its checkpoint counted" in capsys.readouterr().err
