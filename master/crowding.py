@@ -223,7 +223,7 @@ class DeterministicCrowding(Search):
         self._outstanding -= 1
         if self._outstanding == 0:
             self._advance()
-        self._check_budget()
+        self.check_budget()
 
     # --------------------------------------------------------------- generations
     def _advance(self) -> None:

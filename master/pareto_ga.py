@@ -291,7 +291,7 @@ class ParetoShapingGA(Search):
             self._log_drop(result, "stale epoch", steps_simulated=result.steps_simulated)
             if member.genome_id == result.genome_id:
                 self._make_stale(slot)
-            self._check_budget()
+            self.check_budget()
             return
         if result.stopped is not None and result.base != self.base:
             # the bar that stopped it may have held a member that is gone: void, evaluate again
@@ -330,7 +330,7 @@ class ParetoShapingGA(Search):
                 self._finish_shaping()
         elif joined and self._succeeds(member):
             self._conquer(member)
-        self._check_budget()
+        self.check_budget()
 
     def _log_evaluation(self, job: Job, result: Result, member: Member, joined: bool) -> None:
         stop = result.stopped

@@ -240,7 +240,9 @@ class Search(ABC):
             **data,
         )
 
-    def _check_budget(self) -> None:
+    def check_budget(self) -> None:
+        """End the search if a budget ran out. Called on every result, and by a distributed
+        master between its steps: a wall or CPU budget also runs out while no result comes."""
         n = self.counters.evaluations
         if n >= 16 and n & (n - 1) == 0 and n not in self.history_at:
             self.history_at[n] = self._history.hexdigest()

@@ -317,6 +317,7 @@ class MasterService:
             except queue.Empty:
                 item = None
         now = time.perf_counter()
+        self.search.check_budget()
         self._check_workers_can_run(now)
         self._expire_leases(now)
         # jobs first (a worker is waiting); a job's bar is the current front and it names the
@@ -506,11 +507,19 @@ class MasterService:
         lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
         if lost:
             self.counters.workers_lost += 1
+            log.warning("worker %s is gone; its %d jobs go out again", worker, len(lost))
         for job_id in lost:
             self.search.requeue(job_id, "worker gone", self.in_flight.pop(job_id).worker)
 
     def _expire_leases(self, now: float) -> None:
         expired = [jid for jid, f in self.in_flight.items() if f.deadline < now]
+        if expired:
+            log.warning(
+                "%d leases ran out (worker %s not heard from for %.0f s); their jobs go out again",
+                len(expired),
+                self.in_flight[expired[0]].worker,
+                self.lease_s,
+            )
         for job_id in expired:
             self.counters.lease_expired += 1
             self.search.requeue(job_id, "lease expired", self.in_flight.pop(job_id).worker)

@@ -185,6 +185,30 @@ def test_a_worker_that_cannot_run_the_task_fails_the_run_only_while_no_able_one_
         master.close()
 
 
+def test_a_wall_budget_ends_a_run_that_has_no_worker_left(tmp_path):
+    """Budgets were checked only when a result came: a run whose workers had all gone
+    outlived its wall budget for as long as none came back."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    sets = {"budget.evaluations": "0", "budget.wall_s": "1"}
+    spec = resolve_spec(TASK, "tiny", "both", None, sets, seed=3)
+    master = MasterService(
+        spec, tmp_path / "run", Keys("alone"), session_config("peer", [endpoint], []),
+        show_progress=False,
+    )  # fmt: skip
+    ended: list[dict] = []
+    runner = threading.Thread(target=lambda: ended.append(master.run()), daemon=True)
+    try:
+        runner.start()
+        runner.join(timeout=30)
+        if runner.is_alive():  # the bug: end it so that the session can close
+            master.search.done = True
+            runner.join(timeout=30)
+        assert ended and ended[0]["stop_reason"] == "budget.wall_s", ended
+        assert ended[0]["evaluations"] == 0
+    finally:
+        master.close()
+
+
 def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     creds = tmp_path / "credentials.txt"
     creds.write_text("worker:right-password\n")
