@@ -97,6 +97,7 @@ def run_embedded(
                     start_new_session=True,
                 )
             )
+        master.unserved = lambda: _all_exited(procs, Path(out) / WORKERS_LOG)
         result = master.run()
         grace_s = 5.0  # they were told "done" and exit by themselves
     finally:
@@ -106,3 +107,12 @@ def run_embedded(
         stop_workers(procs, grace_s=grace_s)
         log.close()
     return result
+
+
+def _all_exited(procs: list[subprocess.Popen], log: Path) -> str | None:
+    """Why a run whose only workers are ``procs`` can go no further, or None: they have all
+    exited (a task that kills its worker, say: every worker in turn takes its job again)."""
+    codes = [proc.poll() for proc in procs]
+    if not procs or any(code is None for code in codes):
+        return None
+    return f"every local worker has exited (exit codes {codes}; their messages are in {log})"

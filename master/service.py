@@ -23,6 +23,7 @@ import queue
 import time
 import uuid
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -129,6 +130,10 @@ class MasterService:
             self.task, self.search = build(spec)  # bad config fails before the run directory
         self.progress = Progress(spec, enabled=show_progress)
         self._published_version = -1
+        #: asked about once a second, if set: why nobody is left to serve the run (a runner
+        #: that started its own workers knows when they have all exited), or None
+        self.unserved: Callable[[], str | None] | None = None
+        self._next_unserved_check = 0.0
         self._next_checkpoint = time.perf_counter() + self.checkpoint_s
         self._config_reply = encode("config", keys.run_id, spec.to_json())
         self._ack = encode("ack", keys.run_id, {})
@@ -319,6 +324,11 @@ class MasterService:
         now = time.perf_counter()
         self.search.check_budget()
         self._check_workers_can_run(now)
+        if self.unserved is not None and now >= self._next_unserved_check:
+            self._next_unserved_check = now + 1.0
+            why = self.unserved()
+            if why is not None and self.failure is None:
+                self.failure = why
         self._expire_leases(now)
         # jobs first (a worker is waiting); a job's bar is the current front and it names the
         # version, so publishing after it cannot let a worker use an older front

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import ClassVar
 
 import numpy as np
@@ -86,3 +87,12 @@ class EdgeKeyedTask(SyntheticTask):
 
     def decode_genome(self, data):
         return np.array([data[key] for key in sorted(data)])
+
+
+class KillsItsWorker(SyntheticTask):
+    """Every evaluation ends the process that runs it, as a simulator that crashes on a
+    genome would: each worker in turn takes the job again, until none is left."""
+
+    def episode(self, genome, env_id, rng):
+        os._exit(3)
+        yield  # a generator, as an episode is

@@ -74,3 +74,17 @@ def test_a_job_that_always_raises_ends_the_run_with_its_error(tmp_path):
     assert sum(e["type"] == "failure" for e in events) == summary["failures"]
     # the workers' own error lines went to the run directory, not across the terminal
     assert "a bug in the task" in (out / "workers.log").read_text()
+
+
+def test_a_run_whose_local_workers_have_all_exited_ends_in_one_line(tmp_path):
+    """A genome that kills its worker is taken again by the next one: the embedded run ends,
+    resumable, once none of its workers is left, instead of waiting for ever."""
+    out = tmp_path / "run"
+    res = evo(
+        "run", "failing_tasks:KillsItsWorker", "--preset", "tiny", "--workers", "2", "--quiet",
+        "--out", str(out), cwd=HERE, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 1, (res.stdout, res.stderr)
+    assert "every local worker has exited (exit codes [3, 3]" in res.stderr.strip().splitlines()[-1]
+    assert (out / "checkpoint.pkl").exists()
+    assert json.loads((out / "summary.json").read_text())["stop_reason"] == "failed"
