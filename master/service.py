@@ -551,11 +551,8 @@ class MasterService:
                 self.keys.run_id,
                 {"jobs": [job_to_wire(j, self.task.encode_genome(j.genome)) for j in batch]},
             )
-            try:
-                with query:
-                    query.reply(query.key_expr, message)
-            except Exception as err:  # the asker is gone: requeue at once
-                log.warning("%d jobs: reply failed (%s), requeued", len(batch), err)
+            if not _answer(query, message):  # the asker is gone: requeue at once
+                log.warning("%d jobs requeued: their reply failed", len(batch))
                 for job in batch:
                     self.search.requeue(job.job_id, "reply failed", worker)
                 continue
@@ -565,9 +562,7 @@ class MasterService:
         if not self.parked:
             self._starved_since = None  # every request served: nobody waits
         while self.parked and now - self.parked[0][0] > PARK_S:
-            query = self.parked.popleft()[1]
-            with query:
-                query.reply(query.key_expr, self._idle)
+            _answer(self.parked.popleft()[1], self._idle)
             if self.search.jobs and not self.search.done:
                 self.counters.idle_replies += 1
 
@@ -629,9 +624,7 @@ class MasterService:
         start = time.perf_counter()
         while True:
             while self.parked:
-                query = self.parked.popleft()[1]
-                with query:
-                    query.reply(query.key_expr, done)
+                _answer(self.parked.popleft()[1], done)
             waited = time.perf_counter() - start
             if waited >= DONE_WAIT_S or (
                 waited >= DONE_GRACE_S and not self.workers_seen - self.gone
@@ -674,3 +667,14 @@ class MasterService:
         task, search = restore_search(self.spec, state, self.rundir, run_id=self.keys.run_id)
         self.counters = state["counters"] or ServiceCounters()
         return task, search
+
+
+def _answer(query: zenoh.Query, payload: bytes) -> bool:
+    """Reply to a job request and finish it; False (said) if that failed: the asker is gone."""
+    try:
+        with query:
+            query.reply(query.key_expr, payload)
+    except Exception as err:
+        log.warning("a reply to a job request failed (%s)", err)
+        return False
+    return True
