@@ -323,12 +323,14 @@ class MasterService:
                 item = None
         now = time.perf_counter()
         self.search.check_budget()
-        self._check_workers_can_run(now)
+        unserved = None
         if self.unserved is not None and now >= self._next_unserved_check:
             self._next_unserved_check = now + 1.0
-            why = self.unserved()
-            if why is not None and self.failure is None:
-                self.failure = why
+            unserved = self.unserved()
+        # no worker is coming: one that said why it cannot is the better reason
+        self._check_workers_can_run(now, grace_s=0.0 if unserved else UNABLE_GRACE_S)
+        if unserved is not None and self.failure is None:
+            self.failure = unserved
         self._expire_leases(now)
         # jobs first (a worker is waiting); a job's bar is the current front and it names the
         # version, so publishing after it cannot let a worker use an older front
@@ -487,7 +489,7 @@ class MasterService:
                 f"{job_id} on worker {worker}: {error}"
             )
 
-    def _check_workers_can_run(self, now: float) -> None:
+    def _check_workers_can_run(self, now: float, grace_s: float = UNABLE_GRACE_S) -> None:
         """Fail the run once, for UNABLE_GRACE_S on end, no worker that can build the task was
         there while one that cannot has said so lately (or is still there). The grace lets
         the able workers of a fresh start join; "lately" keeps a report of long ago from
@@ -503,7 +505,7 @@ class MasterService:
             return
         if self._unable_since is None:
             self._unable_since = now
-        if now - self._unable_since >= UNABLE_GRACE_S:
+        if now - self._unable_since >= grace_s:
             worker = lately[-1]
             self.failure = (
                 f"no worker can run task {self.spec.task_name} ({worker}: {self.unable[worker][0]})"

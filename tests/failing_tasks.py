@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from typing import ClassVar
 
 import numpy as np
@@ -96,3 +97,13 @@ class KillsItsWorker(SyntheticTask):
     def episode(self, genome, env_id, rng):
         os._exit(3)
         yield  # a generator, as an episode is
+
+
+class CannotStartHere(SyntheticTask):
+    """Builds in the master, not in a worker (an environment that needs what only the master's
+    machine has): the worker must say why, not just die."""
+
+    def __init__(self, config):
+        super().__init__(config)
+        if "worker" in sys.argv:  # the command line of an evo worker
+            raise RuntimeError("no display to open the environment on")

@@ -88,3 +88,17 @@ def test_a_run_whose_local_workers_have_all_exited_ends_in_one_line(tmp_path):
     assert "every local worker has exited (exit codes [3, 3]" in res.stderr.strip().splitlines()[-1]
     assert (out / "checkpoint.pkl").exists()
     assert json.loads((out / "summary.json").read_text())["stop_reason"] == "failed"
+
+
+def test_a_worker_whose_task_cannot_start_there_says_why_and_the_run_ends_with_it(tmp_path):
+    """Not only a missing extra: whatever a worker's task raises as it is built reaches the
+    master, which ends the run with it once no worker can run the task."""
+    out = tmp_path / "run"
+    res = evo(
+        "run", "failing_tasks:CannotStartHere", "--preset", "tiny", "--workers", "2", "--quiet",
+        "--out", str(out), cwd=HERE, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 1, (res.stdout, res.stderr)
+    last = res.stderr.strip().splitlines()[-1]
+    assert "no worker can run task failing_tasks:CannotStartHere" in last, res.stderr
+    assert "RuntimeError: no display to open the environment on" in last

@@ -261,9 +261,13 @@ class Worker:
             return False
         try:
             self._task = load_task_class(task_name)(config)
-        except BadInput as err:  # this worker cannot run this task: say so and stop
-            self._report_failure(None, str(err))
-            raise BadInput(f"worker {self.worker_id} cannot run task {task_name}: {err}") from None
+        except Exception as exc:  # this worker cannot run this task: say so and stop
+            # (a missing extra is BadInput; a simulator or an environment that cannot start
+            # here raises its own errors, which the master must hear of as well)
+            error = str(exc) if isinstance(exc, BadInput) else one_line(exc)
+            self._report_failure(None, error)
+            why = f"worker {self.worker_id} cannot run task {task_name}: {error}"
+            raise BadInput(why) from None
         self._spec = spec
         log.info("worker %s: task %s, stopping %s", self.worker_id, spec["task"], spec["stopping"])
         return True
