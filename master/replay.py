@@ -70,10 +70,18 @@ def replay(
     logged = {int(k): [float(x) for x in v] for k, v in (entry.get("values") or {}).items()}
     if env is not None and env not in task.environments:
         raise BadInput(f"--env {env}: task {task.name} has environments {task.environments}")
-    # every logged environment is simulated (objectives may couple them); frames of --env only
+    # every logged environment is simulated together (objectives may couple them), as the
+    # check; an --env outside them on its own after it, where coupled objectives would
+    # otherwise count it into the logged ones; frames of --env only
     envs = sorted(logged) or [env if env is not None else task.environments[0]]
+    sets = [tuple(envs)]
     if env is not None and env not in envs:
-        envs.append(env)
+        if task.couples_environments:
+            sets.append((env,))
+        else:
+            sets[0] = (*envs, env)
+    if gif is not None:
+        _check_video_target(gif)  # before the simulation, not after it
     # on Linux pybullet's window needs an X or Wayland display; elsewhere it opens its own
     display = not sys.platform.startswith("linux") or bool(
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
@@ -101,20 +109,34 @@ def replay(
             time.sleep(pace)
 
     # the very evaluator of the run, stopping off: what it computes is what was logged
-    job = Job(0, int(entry["genome_id"]), genome, 0, 0, tuple(envs), tuple(envs), stoppable=False)
+    values: dict[int, list[float]] = {}
     try:
-        result = evaluate(task, job, spec.seed, Stopping(False, False), on_step=on_step)
+        for training_set in sets:
+            job = Job(0, int(entry["genome_id"]), genome, 0, 0, training_set, training_set,
+                      stoppable=False)  # fmt: skip
+            result = evaluate(task, job, spec.seed, Stopping(False, False), on_step=on_step)
+            values.update(result.values)
     finally:
         task.close()
     if gif is not None:
         write_video(frames, gif)
-    return ReplayResult(entry["genome_id"], result.values, logged, len(frames))
+    return ReplayResult(entry["genome_id"], values, logged, len(frames))
+
+
+def _check_video_target(path: Path) -> None:
+    """A file :func:`write_video` can write, or BadInput."""
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise BadInput(f"--gif {path}: give a .gif or .mp4 file")
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise BadInput(f"--gif {path}: no MP4 encoder (ffmpeg) on this machine; use a .gif")
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
     """A GIF with Pillow, or an MP4 when ``ffmpeg`` is on the PATH."""
     if not frames:
         raise BadInput("nothing was rendered")
+    _check_video_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     suffix = path.suffix.lower()
     if suffix == ".gif":
@@ -125,11 +147,8 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
             path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
         )
         return
-    if suffix != ".mp4":
-        raise BadInput(f"--gif {path}: give a .gif or .mp4 file")
     ffmpeg = shutil.which("ffmpeg")
-    if ffmpeg is None:
-        raise BadInput(f"--gif {path}: no MP4 encoder (ffmpeg) on this machine; use a .gif")
+    assert ffmpeg is not None  # _check_video_target
     height, width, _ = frames[0].shape
     command = [
         ffmpeg,

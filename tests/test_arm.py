@@ -256,6 +256,13 @@ def test_arm_replay_reproduces_and_renders(arm_run, tmp_path):
     assert res.returncode == 0, res.stderr + res.stdout
     assert "= logged" in res.stdout and "!=" not in res.stdout
     assert gif.read_bytes()[:3] == b"GIF"
+    # an environment the genome was not logged in is simulated on its own: A couples the
+    # environments it is simulated with, and would otherwise change every logged value
+    logged = json.loads((arm_run / "best.json").read_text())[0]["values"]
+    other = next(e for e in range(12) if str(e) not in logged)
+    res = evo("replay", str(arm_run), "--env", str(other))
+    assert res.returncode == 0, res.stderr + res.stdout
+    assert "!=" not in res.stdout and f"env {other}" in res.stdout, res.stdout
 
 
 @pytest.mark.parametrize("bits", ["000", "11", "1a1"])
