@@ -14,7 +14,13 @@ from typing import Annotated, Any
 
 import typer
 from evo_iupg.common.core.config import parse_assignments
-from evo_iupg.common.core.errors import DEBUG_ENV, BadInput, RunFailed, debugging, one_line
+from evo_iupg.common.core.errors import (
+    DEBUG_ENV,
+    BadInput,
+    RunFailed,
+    debugging,
+    one_line,
+)
 
 try:  # typer < 0.20 depends on click; later releases vendor it
     from click.exceptions import ClickException as _CliError
@@ -38,6 +44,15 @@ def _interrupted() -> int:
     run = sys.modules.get("evo_iupg.master.run")
     received = getattr(getattr(run, "StopRequest", None), "received", None)
     return 128 + signal.SIGTERM if received == signal.SIGTERM else EXIT_INTERRUPTED
+
+
+FORCED = "interrupted again: stopped at once; the last checkpoint is kept"
+
+
+def _forced() -> bool:
+    """Whether a second Ctrl-C or SIGTERM stopped the run at once (see ForcedStop)."""
+    run = sys.modules.get("evo_iupg.master.run")
+    return bool(getattr(getattr(run, "StopRequest", None), "forced", False))
 
 
 def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
@@ -105,7 +120,8 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         print(f"{prog}: interrupted", file=sys.stderr)
         return _interrupted()
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted{_WRITTEN_WHEN_INTERRUPTED['any']}", file=sys.stderr)
+        said = FORCED if _forced() else f"interrupted{_WRITTEN_WHEN_INTERRUPTED['any']}"
+        print(f"{prog}: {said}", file=sys.stderr)
         return _interrupted()
     except OSError as exc:  # a path the user gave that the checks where it entered missed
         if debugging():
@@ -123,7 +139,10 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         return EXIT_INTERNAL
     if isinstance(code, int) and not isinstance(code, bool):
         if code == EXIT_INTERRUPTED:
-            print(f"{prog}: interrupted{_WRITTEN_WHEN_INTERRUPTED['full']}", file=sys.stderr)
+            if _forced():
+                print(f"{prog}: {FORCED}", file=sys.stderr)
+            else:
+                print(f"{prog}: interrupted{_WRITTEN_WHEN_INTERRUPTED['full']}", file=sys.stderr)
             return _interrupted()
         return code
     return 0

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.config import read_config_file, resolve
-from evo_iupg.common.core.errors import BadInput, RunFailed, debugging, one_line
+from evo_iupg.common.core.errors import BadInput, ForcedStop, RunFailed, debugging, one_line
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
@@ -92,12 +92,14 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
 class StopRequest:
     """While active, Ctrl-C and SIGTERM only set :attr:`requested`; the run's loop reads it
     between steps, so the checkpoint written on the way out is never of a state torn in the
-    middle of a tell. Outside the main thread, where signals cannot be caught, it does
-    nothing."""
+    middle of a tell. A second signal raises :class:`ForcedStop`. Outside the main thread,
+    where signals cannot be caught, it does nothing."""
 
     #: the signal that last asked this process to stop, if any (the command's exit code is
     #: 128 + it, as a shell reports a process the signal ended)
     received: int | None = None
+    #: whether a second signal stopped it at once (ForcedStop)
+    forced: bool = False
 
     def __init__(self) -> None:
         self.requested = False
@@ -115,8 +117,11 @@ class StopRequest:
         self._previous.clear()
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        self.requested = True
         StopRequest.received = signum
+        if self.requested:
+            StopRequest.forced = True
+            raise ForcedStop
+        self.requested = True
 
     @staticmethod
     def interrupt_on_sigterm() -> None:
@@ -312,6 +317,8 @@ def run_serial(
                 if time.monotonic() >= next_checkpoint:
                     checkpoint()
                     next_checkpoint = time.monotonic() + every
+    except ForcedStop:
+        raise  # the state may be torn: the last checkpoint stays as it is
     except KeyboardInterrupt:
         search.stop_reason = "interrupted"
         checkpoint()

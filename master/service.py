@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from evo_iupg.common.core.errors import BadInput, RunFailed
+from evo_iupg.common.core.errors import BadInput, ForcedStop, RunFailed
 from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.core.task import Task
 from evo_iupg.common.transport.session import Keys, open_session
@@ -258,6 +258,8 @@ class MasterService:
                 "(--resume continues from it) and its workers wait for a master",
                 self.out,
             )
+            raise
+        except ForcedStop:  # the state may be torn: the last checkpoint stays as it is
             raise
         except BaseException:  # Ctrl-C where no signal handler could be set (not the main thread)
             self._end(interrupted=True)

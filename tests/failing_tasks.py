@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from typing import ClassVar
 
 import numpy as np
@@ -107,3 +108,13 @@ class CannotStartHere(SyntheticTask):
         super().__init__(config)
         if "worker" in sys.argv:  # the command line of an evo worker
             raise RuntimeError("no display to open the environment on")
+
+
+class HangsInAnEpisode(SyntheticTask):
+    """An episode that never returns (a simulation stuck in a loop): only a second Ctrl-C
+    stops the run."""
+
+    def episode(self, genome, env_id, rng):
+        while True:  # ended by the test's signals, or its kill
+            time.sleep(0.05)
+        yield

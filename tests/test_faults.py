@@ -8,6 +8,7 @@ import os
 import re
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.rundir import EVALUATION_MARK, read_checkpoint
 
 pytestmark = pytest.mark.slow  # real processes killed and restarted; still in the default suite
+HERE = Path(__file__).parent
 
 
 def evaluations_logged(run_dir: Path) -> int:
@@ -207,3 +209,28 @@ def test_ctrl_c_or_sigterm_leaves_a_checkpoint_a_summary_and_no_workers(tmp_path
         assert ps.returncode == 1 and ps.stdout.strip() == "", (
             "workers outlived the interrupted run"
         )
+
+
+def test_a_second_ctrl_c_stops_a_serial_run_stuck_in_an_episode(tmp_path):
+    """The first Ctrl-C waits for the step to end; an episode that never returns would make
+    the run deaf to it. The second stops the run at once, keeping the last checkpoint."""
+    out = tmp_path / "stuck"
+    args = ["run", "failing_tasks:HangsInAnEpisode", "--preset", "tiny", "--workers", "0",
+            "--quiet", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(
+        [*command("evo"), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=HERE
+    )
+    try:
+        wait_for(lambda: (out / "events.jsonl").exists(), 60, "the run to start")
+        time.sleep(1.0)  # inside its first episode by now
+        proc.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        assert proc.poll() is None  # the first waits for the step, which never ends
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert "interrupted again: stopped at once" in err.decode().strip().splitlines()[-1]

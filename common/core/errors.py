@@ -22,6 +22,12 @@ class RunFailed(RuntimeError):
     The checkpoint and summary are written; the message is the whole report (exit code 1)."""
 
 
+class ForcedStop(KeyboardInterrupt):
+    """A second Ctrl-C or SIGTERM while the first waits for the step to end (an episode that
+    never returns): the run stops at once, writing no checkpoint of a state torn mid-step; the
+    last one written is kept."""
+
+
 def one_line(exc: BaseException) -> str:
     """``Type: message`` of an exception on one line: how a task's failure is reported, by a
     worker to its master and by the serial driver."""
