@@ -194,6 +194,8 @@ def test_spaces_and_rewards_refuse_what_the_environment_does_not_declare():
         task.spaces.encode(np.array([np.nan]))
     with pytest.raises(BrokenEpisode, match="reward has 3 values"):
         task.normalise(np.ones(3))
+    with pytest.raises(BrokenEpisode, match="a step's reward is NaN"):
+        task.normalise(np.array([np.nan]))  # not scored as lo, as if it were a result
     task.close()
 
 

@@ -372,8 +372,9 @@ class GymTask(Task):
                 f"{self.env_id}: a step's reward has {r.size} values, {source} gives "
                 f"{self._lo.size} objectives"
             )
-        # a NaN reward (a broken environment) counts as the lower bound, never above Hmax
-        h = np.nan_to_num(np.clip((r - self._lo) / (self._hi - self._lo), 0.0, 1.0), nan=0.0)
+        if np.isnan(r).any():  # a broken environment: no score would be its own
+            raise BrokenEpisode(f"{self.env_id}: a step's reward is NaN")
+        h = np.clip((r - self._lo) / (self._hi - self._lo), 0.0, 1.0)
         return tuple(float(x) for x in h)
 
     # ---------------------------------------------------------------- simulation
@@ -449,7 +450,6 @@ class GymTask(Task):
             for share, what in (
                 (np.mean(column > self._hi[k]), f"above hi = {self._hi[k]:g}: counted as hi"),
                 (np.mean(column < self._lo[k]), f"below lo = {self._lo[k]:g}: counted as lo"),
-                (np.mean(np.isnan(column)), "NaN: counted as lo"),
             ):
                 if share > 0:
                     warnings.warn(
