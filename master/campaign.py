@@ -37,7 +37,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -72,6 +71,7 @@ from evo_iupg.master.rundir import (
     PREVIOUS_CHECKPOINT,
     SUMMARY,
     atomic_write_json,
+    path_safe,
     read_json,
 )
 from evo_iupg.master.service import MasterService
@@ -138,10 +138,6 @@ def read_plan(path: Path) -> Plan:
     return Plan(path, json.loads(text), hashlib.sha256(text.encode()).hexdigest(), runs)
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).lstrip(".") or "_"
-
-
 def overrides_hash(overrides: Mapping[str, Any]) -> str:
     """A short stable hash of validated overrides (their typed values, not their spelling)."""
     return hashlib.sha256(canonical_json(dict(overrides)).encode()).hexdigest()[:8]
@@ -192,7 +188,7 @@ def expand_plan(data: Mapping[str, Any], where: str) -> list[PlannedRun]:
                 except BadInput as exc:
                     raise bad(f"{prefix}{exc}") from None
                 valid = {key: spec.config[key] for key in sorted(overrides)}
-                name = f"{_slug(task)}-{_slug(preset)}-s{seed}-{stopping}"
+                name = f"{path_safe(task)}-{path_safe(preset)}-s{seed}-{stopping}"
                 if valid:
                     name += f"-{overrides_hash(valid)}"
                 if name in names:
@@ -285,7 +281,7 @@ def plan_difference(old: Any, new: Any, path: str = "plan") -> str | None:
 
 # --------------------------------------------------------------------------- the index
 def default_out_dir(plan_path: Path) -> Path:
-    return Path(f"campaign-{_slug(Path(plan_path).stem)}")
+    return Path(f"campaign-{path_safe(Path(plan_path).stem)}")
 
 
 def has_checkpoint(run_dir: Path) -> bool:
@@ -341,7 +337,7 @@ class CampaignIndex:
             not p.samefile(self.plan.path) for p in self.out.iterdir() if p.exists()
         ):
             raise BadInput(f"--out {self.out}: holds something else (no {INDEX} there)")
-        cid = campaign_id or _slug(self.out.resolve().name)
+        cid = campaign_id or path_safe(self.out.resolve().name)
         CampaignKeys(cid)  # BadInput for an unusable id
         try:
             self.out.mkdir(parents=True, exist_ok=True)

@@ -22,7 +22,7 @@ from evo_iupg.common.transport.wire import GENOME_ENCODING_ADVICE, genome_as_sen
 from evo_iupg.master.crowding import DeterministicCrowding
 from evo_iupg.master.pareto_ga import ParetoShapingGA
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.rundir import RunDir, json_default, read_checkpoint
+from evo_iupg.master.rundir import RunDir, json_default, path_safe, read_checkpoint
 from evo_iupg.master.search import Budget, Search
 
 
@@ -238,7 +238,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
 
 def default_out_dir(spec: RunSpec) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{spec.task_name}-s{spec.seed}-{spec.stopping.name}-{stamp}"
+    return Path("runs") / f"{path_safe(spec.task_name)}-s{spec.seed}-{spec.stopping.name}-{stamp}"
 
 
 def restore_search(

@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import pickle
+import re
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -36,6 +37,12 @@ PREVIOUS_CHECKPOINT = "checkpoint.prev.pkl"
 WORKERS_LOG = "workers.log"  # the embedded workers' stderr
 CHECKPOINT_SCHEMA = 2
 _MAGIC = b"evo-iupg checkpoint\n"
+
+
+def path_safe(text: str) -> str:
+    """``text`` as a file name: what a task name like ``pkg.mod:Class`` holds that a shell or
+    another file system would trip on becomes ``_``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).lstrip(".") or "_"
 
 
 def atomic_write_json(path: Path, data: Any) -> None:
