@@ -181,10 +181,6 @@ def front_sizes(evals: Sequence[Event]) -> list[float]:
     return [float(e["front_size"]) if "front_size" in e else math.nan for e in evals]
 
 
-def training_set_sizes(evals: Sequence[Event]) -> list[float]:
-    return [float(e["training_set_size"]) if "training_set_size" in e else math.nan for e in evals]
-
-
 def _genome_evaluation(event: Event) -> bool:
     return event.get("kind") in ("init", "child")
 
@@ -218,6 +214,17 @@ def steps_per_env_of(evals: Sequence[Event]) -> int:
     )
 
 
+def envs_without_between(evals: Sequence[Event]) -> list[float | None]:
+    """What each init/child evaluation would have started without between stopping: its
+    whole training set."""
+
+    def full(e: Event) -> float | None:
+        genome = _genome_evaluation(e) and "training_set_size" in e
+        return float(e["training_set_size"]) if genome else None
+
+    return [full(e) for e in evals]
+
+
 def steps_without_within(evals: Sequence[Event], steps_per_env: int) -> list[float | None]:
     """What each init/child evaluation would have simulated without within stopping: every
     environment it started run to its end (between stopping still skips the others)."""
@@ -232,7 +239,10 @@ class Fig3Series:
     mean: np.ndarray  # mean product fitness over the same evaluations
     front_size: np.ndarray
     envs: np.ndarray  # mean environments started over the last `window` genome evaluations
-    training_set_size: np.ndarray  # (c)'s reference: what every genome starts without between
+    #: (c)'s reference: the mean, over the same genomes as ``envs``, of what each would have
+    #: started without between stopping (the current set's size would lag each shaping step
+    #: and look like a saving)
+    envs_without_between: np.ndarray
     steps: np.ndarray  # mean steps simulated over the last `window` genome evaluations
     steps_without_within: np.ndarray  # (d)'s reference: the same genomes' started envs in full
     shaping: list[int]
@@ -255,7 +265,7 @@ def fig3_series(
         mean=mean,
         front_size=np.array(front_sizes(evals)),
         envs=window_stats(envs_started(evals), population)[0],
-        training_set_size=np.array(training_set_sizes(evals)),
+        envs_without_between=window_stats(envs_without_between(evals), population)[0],
         steps=window_stats(steps_per_genome(evals), population)[0],
         steps_without_within=window_stats(steps_without_within(evals, t), population)[0],
         shaping=shaping_indices(events),
@@ -428,7 +438,7 @@ def draw_fig3(series: Fig3Series, title: str) -> Any:
     a.set_ylabel("fitness\n(product)")
     b.plot(series.x, series.front_size, color="tab:green")
     b.set_ylabel("front size")
-    c.plot(series.x, series.training_set_size, **REFERENCE, label="without between stopping")
+    c.plot(series.x, series.envs_without_between, **REFERENCE, label="without between stopping")
     c.plot(series.x, series.envs, color="black", label="started")
     c.set_ylabel("environments\nper genome")
     d.plot(series.x, series.steps_without_within, **REFERENCE, label="without within stopping")
@@ -439,7 +449,7 @@ def draw_fig3(series: Fig3Series, title: str) -> Any:
         a: f"(a) over the last {w} completed evaluations (stopped ones and re-evaluations "
         "left out)",
         b: "(b)",
-        c: f"(c) mean over the last {w} genomes; grey: the training set",
+        c: f"(c) mean over the last {w} genomes; grey: their training sets in full",
         d: f"(d) mean over the last {w} genomes; grey: their started environments in full",
     }
     for ax in axes:

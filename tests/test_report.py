@@ -95,7 +95,8 @@ def test_pareto_series_agree_with_the_summary(pareto_run):
     assert series.shaping == [c["evaluations"] for c in summary["conquered"]]
     started = [n for n in envs_started(evaluations(events)) if n is not None]
     assert started and max(started) <= len(summary["training_set"])
-    assert np.all(series.envs[np.isfinite(series.envs)] <= series.training_set_size + 1e-12)
+    known = np.isfinite(series.envs)
+    assert np.all(series.envs[known] <= series.envs_without_between[known] + 1e-12)
 
 
 def test_a_crowding_run_gets_its_generations_figure(symreg_run, tmp_path):
@@ -250,7 +251,9 @@ def test_environments_and_steps_per_genome():
     assert s.mean == pytest.approx([0.2, 0.2, 0.3, 0.3, 0.2625])
     assert s.best == pytest.approx([0.2, 0.2, 0.4, 0.4, 0.4])
     assert list(s.front_size) == [1, 1, 2, 2, 1]
-    assert list(s.training_set_size) == [1, 1, 1, 2, 2]
+    # the same genomes' training sets: nothing was cut between environments here, and the
+    # shaping step at 3 shows as no saving
+    assert s.envs_without_between == pytest.approx([1.0, 1.0, 1.0, 1.0, 1.5])
     # the last 2 init/child evaluations (the re-evaluation is not a genome's)
     assert s.envs == pytest.approx([1.0, 1.0, 1.0, 1.0, 1.5])
     assert s.steps == pytest.approx([6.0, 4.5, 4.5, 4.5, 7.0])
@@ -321,9 +324,12 @@ def test_fig3_reference_lines_are_at_or_above_what_was_evaluated(quadruped_run):
     t = int(run.spec["config"]["steps_per_env"])
     assert steps_per_env_of(evals) == t
     s = fig3_series(run.events, run.population, t)
-    # (c) without between stopping every genome starts the whole training set
-    assert np.all(s.training_set_size >= s.envs)
-    assert np.any(s.training_set_size > s.envs)
+    # (c) without between stopping every genome starts the whole training set; the grey line
+    # lies above the black one only where between stopping cut environments
+    assert np.all(s.envs_without_between >= s.envs - 1e-12)
+    by_variant = json.loads((quadruped_run / "summary.json").read_text())["envs_by_variant"]
+    cut = by_variant["ws0bs1"] < by_variant["ws0bs0"]
+    assert bool(np.any(s.envs_without_between > s.envs + 1e-9)) == cut
     assert np.all(s.envs >= 1.0)
     # (d) without within stopping every started environment runs its t steps
     assert np.all(s.steps_without_within >= s.steps)
@@ -345,7 +351,7 @@ def test_fig3_draws_grey_reference_lines_and_names_its_window(quadruped_run):
         f"mean of the same {run.population}",
     ]
     for ax, label, reference in (
-        (c, "without between stopping", s.training_set_size),
+        (c, "without between stopping", s.envs_without_between),
         (d, "without within stopping", s.steps_without_within),
     ):
         grey = [line for line in ax.get_lines() if line.get_label() == label]
