@@ -623,6 +623,7 @@ def config_(
 def check(
     task: Annotated[str, typer.Argument(help="a registered task or module:Class")],
     preset: PresetOpt = "tiny",
+    config: ConfigOpt = None,
     set_: SetOpt = None,
     genomes: Annotated[
         int, typer.Option(min=1, max=10_000, help="random genomes, each in every environment")
@@ -633,7 +634,7 @@ def check(
     from evo_iupg.common.core.task_check import check_task
     from evo_iupg.master.run import build, resolve_spec
 
-    spec = resolve_spec(task, preset, "none", None, parse_assignments(set_ or []), None)
+    spec = resolve_spec(task, preset, "none", config, parse_assignments(set_ or []), None)
     built = build(spec)[0]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

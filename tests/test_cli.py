@@ -90,6 +90,8 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
         (["replay", "{tmp}"], "config.json"),
         (["run", "symreg", "--set", "order=random"], "order"),
         (["run", "quadruped", "--set", "dominance=weak"], "dominance"),
+        (["run", "quadruped", "--set", "thresholds=0.5,inf,0.5"], "expected finite numbers"),
+        (["run", "quadruped", "--set", "population=many"], "'many': expected an integer"),
     ],
 )
 def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path, args, needle):
@@ -231,3 +233,18 @@ def test_resume_refuses_flags_that_would_configure_the_run_differently(tmp_path)
     # the run's own preset and stopping, given again, change nothing: it resumes (and is done)
     res = evo("run", "--resume", str(run_dir), "--workers", "0", "--quiet", "--preset", "tiny")
     assert res.returncode == 0, res.stderr
+
+
+def test_a_list_value_may_be_given_on_the_command_line_as_json_too():
+    from evo_iupg.master.run import resolve_spec
+
+    listed = resolve_spec("quadruped", "tiny", "both", None, {"thresholds": "[0.5, 0.4, 0.5]"}, 1)
+    commas = resolve_spec("quadruped", "tiny", "both", None, {"thresholds": "0.5,0.4,0.5"}, 1)
+    assert listed.config["thresholds"] == commas.config["thresholds"] == [0.5, 0.4, 0.5]
+
+
+def test_check_reads_a_config_file_as_run_does(tmp_path):
+    config = tmp_path / "goals.toml"
+    config.write_text("nosuchkey = 1\n")
+    res = evo("check", "quadruped", "--config", str(config), cwd=tmp_path, timeout=60)
+    assert res.returncode == 2 and "'nosuchkey'" in res.stderr, res.stderr

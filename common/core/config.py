@@ -18,6 +18,31 @@ from typing import Any
 
 from evo_iupg.common.core.errors import BadInput
 
+#: what each kind of value is, for the message that refuses one
+_EXPECTED: dict[type | str, str] = {
+    int: "an integer",
+    float: "a finite number",
+    bool: "true or false",
+    str: "a string",
+    "floats": "finite numbers, e.g. 0,1 or [0, 1]",
+    "ints": "integers, e.g. 1,2,3 or [1, 2, 3]",
+    "bits": "a string of 0s and 1s",
+    "tables": "a list of tables (TOML) or a JSON list of objects",
+}
+
+
+def _listed(raw: Any) -> list[Any]:
+    """A list value as given: a TOML list, a JSON list on --set, or comma-separated text."""
+    if isinstance(raw, list | tuple):
+        return list(raw)
+    text = str(raw).strip()
+    if text.startswith("["):
+        items = json.loads(text)
+        if not isinstance(items, list):
+            raise ValueError(raw)
+        return items
+    return text.split(",")
+
 
 @dataclass(frozen=True)
 class Field:
@@ -63,13 +88,13 @@ class Field:
                     raise ValueError(raw)
                 return value
             if self.kind == "floats":
-                items = raw if isinstance(raw, list | tuple) else str(raw).split(",")
+                items = _listed(raw)
                 values = [float(x) for x in items]
                 if not values or not all(math.isfinite(v) for v in values):
                     raise ValueError(raw)
                 return values
             if self.kind == "ints":
-                items = raw if isinstance(raw, list | tuple) else str(raw).split(",")
+                items = _listed(raw)
                 if any(
                     isinstance(x, bool) or (isinstance(x, float) and not x.is_integer())
                     for x in items
@@ -93,8 +118,8 @@ class Field:
                 return text
             return str(raw)
         except (TypeError, ValueError):
-            expected = self.kind if isinstance(self.kind, str) else self.kind.__name__
-            raise BadInput(f"config key '{key}': {raw!r} is not a valid {expected}") from None
+            expected = _EXPECTED.get(self.kind, str(self.kind))
+            raise BadInput(f"config key '{key}': {raw!r}: expected {expected}") from None
 
     def _validate(self, key: str, value: Any) -> None:
         values = value if isinstance(value, list) else [value]
