@@ -87,6 +87,7 @@ RUNS_DIR = "runs"
 WORKERS_LOG = "workers.log"  # the local workers' stderr
 
 PENDING, RUNNING, DONE, FAILED = "pending", "running", "done", "failed"
+INTERRUPTED = "interrupted"  # stopped with its checkpoint: the same command resumes it
 
 FINISHED_MIN_S = 0.5  # after the last run, answer "finished" at least this long ...
 FINISHED_WAIT_S = 30.0  # ... and until every follower has left, at most this long
@@ -631,6 +632,9 @@ def _run_one(
         # a resumed run continues as it was configured (its config.json)
         spec = spec_from_run_dir(run_dir) if resume else planned.spec
         runner.run(planned.index, spec, run_dir, resume)
+    except KeyboardInterrupt:  # what a monitor reads in campaign.json is then the truth
+        index.set_status(i, INTERRUPTED)
+        raise
     except (BadInput, RunFailed) as exc:
         _failed(index, i, run_dir, str(exc))
     except Exception as exc:  # a bug or a task that raises: this run fails, the campaign goes on

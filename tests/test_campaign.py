@@ -511,3 +511,33 @@ def test_a_follower_counts_a_run_it_serves_again_once(tmp_path):
             for _ in range(2):  # the run's master is silent: the follower leaves it each time
                 assert follower._serve("again-1", 1, 1) == "left"
             assert follower.served == ["again-1"]  # the summary line counts len(served) runs
+
+
+def test_an_interrupted_campaign_marks_its_run_interrupted(tmp_path):
+    """campaign.json says what a monitor should read after Ctrl-C: the run is interrupted
+    (the same command resumes it), not still running."""
+    plan = write(
+        tmp_path / "plan.toml",
+        'seeds = [1]\n[[runs]]\ntask = "quadruped"\npreset = "tiny"\n'
+        'set = { "budget.evaluations" = 100000, thresholds = [0.95, 0.95, 0.95] }\n',
+    )
+    out = tmp_path / "camp"
+    proc = subprocess.Popen(
+        [*command("evo"), "campaign", str(plan), "--out", str(out), "--workers", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=HERE,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not any(
+            (run / "events.jsonl").exists() and (run / "events.jsonl").read_bytes().count(
+                EVALUATION_MARK) >= 3 for run in (out / "runs").glob("*")
+        ):  # fmt: skip
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130
+    assert [r["status"] for r in index(out)["runs"]] == ["interrupted"]
