@@ -300,6 +300,7 @@ def test_make_keyword_tables_are_the_environments():
         (["env_id=mo-mountaincarcontinuous-v0", "thresholds=0.5,0.5,0.5"], "thresholds"),
         (["env_id=CartPole-v1", "reward_bounds=0,1", "env_seeds=1,2", "env_kwargs=[{}]"], "same"),
         (["env_id=CartPole-v1", "reward_bounds=0,1", "env_kwargs={}"], "env_kwargs"),
+        (["env_id=CartPole-v1", "reward_bounds=0,1", "env_seeds=3,3"], "0 and 1 are the same"),
         (["env_id=CarRacing-v3", "reward_bounds=0,1"], "CarRacing"),
         (["env_id=CartPole-v1", "reward_bounds=0,1", "thresholds=0.5,0.5"], "give 1 value ("),
         (

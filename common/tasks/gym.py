@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import json
 import os
 import sys
 import warnings
@@ -490,4 +491,14 @@ def instances(config: Mapping[str, Any]) -> list[tuple[dict[str, Any], int]]:
             f"({len(seeds)} seeds) must have the same length"
         )
     n = len(kwargs) or len(seeds) or int(config["environments"])
-    return [(kwargs[i] if kwargs else {}, seeds[i] if seeds else i) for i in range(n)]
+    made = [(kwargs[i] if kwargs else {}, seeds[i] if seeds else i) for i in range(n)]
+    first: dict[str, int] = {}
+    for i, instance in enumerate(made):
+        same = first.setdefault(json.dumps(instance, sort_keys=True, default=str), i)
+        if same != i:  # a training set of the same environment twice says nothing new
+            raise BadInput(
+                f"environments {same} and {i} are the same instance (seed {instance[1]}"
+                f"{', keywords ' + json.dumps(instance[0]) if instance[0] else ''}): give "
+                "each its own env_seeds or env_kwargs"
+            )
+    return made
