@@ -284,6 +284,22 @@ class ParetoShapingGA(Search):
         del self.jobs[result.job_id]
         slot = self._slot_of_job.pop(result.job_id)
         member = self.population[slot]
+        if result.stopped is not None and result.base != self.base and result.epoch == self.epoch:
+            # the bar that stopped it may have held a member that is gone: void, evaluate again.
+            # Its steps were paid for; no variant's counterfactual holds it (a run without
+            # stopping evaluates this child once, and the retry is accounted in full)
+            self.counters.account_cost(result)
+            self.counters.void_stops += 1
+            self._retry_queue.append(job)
+            self._slot_of_job[job.job_id] = slot
+            self._event(
+                "void_stop",
+                job_id=job.job_id,
+                base=result.base,
+                steps_simulated=result.steps_simulated,  # counted: the log sums to the summary
+            )
+            self.check_budget()
+            return
         self.counters.account(len(job.envs), result)
         if result.epoch != self.epoch:
             self.counters.discarded_results += 1
@@ -292,13 +308,6 @@ class ParetoShapingGA(Search):
             if member.genome_id == result.genome_id:
                 self._make_stale(slot)
             self.check_budget()
-            return
-        if result.stopped is not None and result.base != self.base:
-            # the bar that stopped it may have held a member that is gone: void, evaluate again
-            self.counters.void_stops += 1
-            self._retry_queue.append(job)
-            self._slot_of_job[job.job_id] = slot
-            self._event("void_stop", job_id=job.job_id, base=result.base)
             return
         self.counters.evaluations += 1
         joined = False

@@ -44,11 +44,15 @@ class Counters:
         if result.worker != "local":
             self.remote_cpu_s += result.cpu_s
 
-    def account(self, n_envs: int, result: Result) -> None:
-        """Add a result's simulated steps and the exact cost of every stopping variant."""
+    def account_cost(self, result: Result) -> None:
+        """Add what a result cost: its simulated steps and its worker's CPU."""
         self.steps_simulated += result.steps_simulated
         if result.worker != "local":
             self.remote_cpu_s += result.cpu_s
+
+    def account(self, n_envs: int, result: Result) -> None:
+        """Add a result's cost and the exact cost of every stopping variant."""
+        self.account_cost(result)
         fd = result.first_dominated
         by_variant = variant_steps(n_envs, result.steps_per_env, fd)
         for name, steps in by_variant.items():

@@ -235,3 +235,26 @@ def test_a_result_that_does_not_fit_its_job_changes_nothing_and_the_job_goes_out
     assert (again.genome_id, again.attempt) == (job.genome_id, job.attempt + 1)
     ga.tell(evaluate(task, again, s.seed, s.stopping))  # the right answer is taken
     assert ga.counters.evaluations == evaluations + 1
+
+
+def test_a_void_stop_costs_its_steps_but_no_variant_counts_it_twice():
+    """A stop decided against a front that has since shrunk is void and the child is
+    evaluated again: a run without stopping would have evaluated it once, so only the retry
+    goes into the variants' counterfactual costs."""
+    from evo_iupg.common.core.jobs import StopRecord
+
+    s = spec()
+    task, ga = build(s)
+    job = ga.ask()
+    result = evaluate(task, job, s.seed, s.stopping)
+    result.stopped = StopRecord(job.envs[0], 1, "within", [0.0, 0.0])
+    ga.base += 1  # as a front shrink does while the job is out
+    before = dict(ga.counters.steps_by_variant), ga.counters.steps_simulated
+    ga.tell(result)
+    assert ga.counters.void_stops == 1
+    assert ga.counters.steps_by_variant == before[0]
+    assert ga.counters.steps_simulated == before[1] + result.steps_simulated
+    (void,) = [e for e in ga.drain_events() if e["type"] == "void_stop"]
+    assert void["steps_simulated"] == result.steps_simulated
+    again = ga.ask()
+    assert again.genome_id == job.genome_id and again.attempt == job.attempt + 1
