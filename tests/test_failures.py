@@ -55,14 +55,19 @@ def test_worker_without_the_extra_says_so_and_the_master_ends(tmp_path):
     assert (out / "checkpoint.pkl").exists()  # resumable once a worker that can run it exists
 
 
+def failed_run_with_two_workers(task: str, out: Path) -> str:
+    """``evo run TASK`` with 2 local workers, which must fail (exit 1): its last line."""
+    res = evo(
+        "run", task, "--preset", "tiny", "--workers", "2", "--quiet", "--out", str(out),
+        cwd=HERE, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 1, (res.stdout, res.stderr)
+    return res.stderr.strip().splitlines()[-1]
+
+
 def test_a_job_that_always_raises_ends_the_run_with_its_error(tmp_path):
     out = tmp_path / "run"
-    res = evo(
-        "run", "failing_tasks:RaisingTask", "--preset", "tiny", "--workers", "2", "--quiet",
-        "--out", str(out), cwd=HERE, timeout=120,
-    )  # fmt: skip
-    assert res.returncode == 1, res.stderr
-    last = res.stderr.strip().splitlines()[-1]
+    last = failed_run_with_two_workers("failing_tasks:RaisingTask", out)
     assert (
         "failed 3 times" in last
         and "genome" in last
@@ -80,12 +85,8 @@ def test_a_run_whose_local_workers_have_all_exited_ends_in_one_line(tmp_path):
     """A genome that kills its worker is taken again by the next one: the embedded run ends,
     resumable, once none of its workers is left, instead of waiting for ever."""
     out = tmp_path / "run"
-    res = evo(
-        "run", "failing_tasks:KillsItsWorker", "--preset", "tiny", "--workers", "2", "--quiet",
-        "--out", str(out), cwd=HERE, timeout=120,
-    )  # fmt: skip
-    assert res.returncode == 1, (res.stdout, res.stderr)
-    assert "every local worker has exited (exit codes [3, 3]" in res.stderr.strip().splitlines()[-1]
+    last = failed_run_with_two_workers("failing_tasks:KillsItsWorker", out)
+    assert "every local worker has exited (exit codes [3, 3]" in last
     assert (out / "checkpoint.pkl").exists()
     assert json.loads((out / "summary.json").read_text())["stop_reason"] == "failed"
 
@@ -93,12 +94,6 @@ def test_a_run_whose_local_workers_have_all_exited_ends_in_one_line(tmp_path):
 def test_a_worker_whose_task_cannot_start_there_says_why_and_the_run_ends_with_it(tmp_path):
     """Not only a missing extra: whatever a worker's task raises as it is built reaches the
     master, which ends the run with it once no worker can run the task."""
-    out = tmp_path / "run"
-    res = evo(
-        "run", "failing_tasks:CannotStartHere", "--preset", "tiny", "--workers", "2", "--quiet",
-        "--out", str(out), cwd=HERE, timeout=120,
-    )  # fmt: skip
-    assert res.returncode == 1, (res.stdout, res.stderr)
-    last = res.stderr.strip().splitlines()[-1]
-    assert "no worker can run task failing_tasks:CannotStartHere" in last, res.stderr
+    last = failed_run_with_two_workers("failing_tasks:CannotStartHere", tmp_path / "run")
+    assert "no worker can run task failing_tasks:CannotStartHere" in last
     assert "RuntimeError: no display to open the environment on" in last
