@@ -279,6 +279,8 @@ def test_tasks_are_grouped_and_different_setups_are_never_pooled():
         RunCosts("a1", shaping_table(1, lin, task="arm", objectives="111")),
         RunCosts("q1", shaping_table(1, lin)),
         RunCosts("q2", shaping_table(2, lin, config={"checkpoint_s": 5.0, "lease_s": 3.0})),
+        # a budget only decides when a run ends: a steps budget pools with a CPU one
+        RunCosts("q4", shaping_table(4, lin, config={"budget.cpu_s": 0.0, "budget.steps": 6e6})),
         RunCosts("q3", shaping_table(3, lin, preset="small")),
         RunCosts("a2", shaping_table(1, lin, task="arm", objectives="011")),
         RunCosts("a3", shaping_table(2, lin, task="arm", objectives="111", stopping="none")),
@@ -288,7 +290,7 @@ def test_tasks_are_grouped_and_different_setups_are_never_pooled():
         "quadruped (preset=medium)", "quadruped (preset=small)", "arm 011", "arm 111",
     ]  # fmt: skip
     assert [[r.name for r in g.runs] for g in groups] == [
-        ["q1", "q2"],
+        ["q1", "q2", "q4"],
         ["q3"],
         ["a2"],
         ["a1", "a3"],

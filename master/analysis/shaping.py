@@ -4,7 +4,8 @@ all tasks; their text (report.md), figures and the report of a campaign or of ru
 The report (:func:`write_campaign_report` for a campaign directory, :func:`write_runs_report`
 for run directories) groups runs into tasks: the task and, for the arm, its objectives subset.
 Runs of one task pool only when their preset and config agree except for ``seed`` and the
-keys that never change a run's decisions (``checkpoint_s``, ``lease_s``); runs that differ
+keys that never change a run's decisions (``checkpoint_s``, ``lease_s``, the budgets: a budget
+only decides when a run ends); runs that differ
 are reported as separate groups, labelled by what differs, with a note -- never pooled. Runs of
 one seed take the same decisions whatever their stopping, so the step curves (and Fig. 6) use
 one run per seed, the one that conquered the most; CPU seconds exist only for the variant a
@@ -58,8 +59,11 @@ LABELS = {
     "ws1bs1": "within and between",
 }
 REPORT_FILE = "report.md"
-#: config keys that never change what a run decides: runs that differ only in them pool
-IGNORED_KEYS = ("seed", "checkpoint_s", "lease_s")
+#: config keys that never change what a run decides: runs that differ only in them pool. A
+#: budget decides only when a run ends: up to there its curve is the one it would have had under
+#: any other budget, and the mean at k is over the runs that got to k
+BUDGET_KEYS = ("budget.evaluations", "budget.steps", "budget.wall_s", "budget.cpu_s")
+IGNORED_KEYS = ("seed", "checkpoint_s", "lease_s", *BUDGET_KEYS)
 SHAPING_METRICS = {"steps": "steps simulated", "cpu_s": "CPU seconds"}
 FIG6_VARIANT = "ws1bs1"  # Fig. 6 counts what within and between stopping evaluates
 #: a curve ends at the last k this many runs conquered (all runs' k when there are fewer)
@@ -97,7 +101,7 @@ def _task_order(key: tuple[str, str]) -> tuple[int, str, str]:
 
 def group_tasks(runs: list[RunCosts]) -> list[TaskRuns]:
     """Runs by task (task name, arm objectives), quadruped first. Runs of one task whose
-    setups differ (preset, config other than seed, checkpoint_s, lease_s) become separate
+    setups differ (preset, config other than seed, checkpoint_s, lease_s, budgets) become separate
     groups labelled by what differs, with a note; one (seed, stopping) twice is bad input."""
     by_task: dict[tuple[str, str], list[RunCosts]] = {}
     for r in runs:
