@@ -933,11 +933,18 @@ def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tm
         for name in ("summary.json", "config.json", COST_FILE):
             shutil.copy(d / name, tmp_path / "bare" / d.name / name)
         bare.append(tmp_path / "bare" / d.name)
-    res2 = evo("report", *map(str, bare), "--out", str(tmp_path / "out2"), timeout=300)
+    # and one still running: its directory has no summary yet, and is left out, counted
+    running = tmp_path / "bare" / "running"
+    running.mkdir()
+    shutil.copy(dirs[0] / "config.json", running / "config.json")
+    res2 = evo("report", *map(str, [*bare, running]), "--out", str(tmp_path / "out2"), timeout=300)
     assert res2.returncode == 0, res2.stderr
     assert f"{bare[0]}: no events.jsonl, no figures of its own" in res2.stdout
     text2 = (tmp_path / "out2" / "report.md").read_text(encoding="utf-8")
-    assert body(text) == body(text2)
+    assert "source: 5 run directories: 5 runs, 4 done and reported" in text2
+    assert "left out: 1 run not done yet (unfinished 1)" in text2
+    kept = [line for line in body(text2) if not line.startswith(("source:", "left out:"))]
+    assert [line for line in body(text) if not line.startswith("source:")] == kept
 
 
 def test_a_campaign_of_symreg_and_robot_runs_gets_fig7_beside_table2(

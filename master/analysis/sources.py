@@ -10,7 +10,7 @@ from typing import Any
 
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.analysis.costs import load_run_costs
-from evo_iupg.master.rundir import read_json
+from evo_iupg.master.rundir import SUMMARY, read_json
 
 CAMPAIGN_FILE = "campaign.json"
 
@@ -78,12 +78,22 @@ def load_campaign(campaign_dir: Path) -> Sources:
 
 
 def load_run_dirs(run_dirs: list[Path]) -> Sources:
-    """Finished run directories as the runs of one report (labelled by directory name)."""
+    """Finished run directories as the runs of one report (labelled by directory name); a
+    run directory without its summary yet (a run still going, or killed) is left out and
+    counted, as a campaign's runs that are not done are."""
     names = [Path(d).name for d in run_dirs]
     if len(set(names)) < len(names):
         names = [str(d) for d in run_dirs]
-    runs = [RunCosts(n, load_run_costs(Path(d))) for n, d in zip(names, run_dirs, strict=True)]
-    return Sources(f"{len(runs)} run directories", runs, {}, len(runs))
+    runs: list[RunCosts] = []
+    left_out: Counter[str] = Counter()
+    for name, run_dir in zip(names, map(Path, run_dirs), strict=True):
+        if run_dir.is_dir() and not (run_dir / SUMMARY).exists():
+            left_out["unfinished"] += 1
+            continue
+        runs.append(RunCosts(name, load_run_costs(run_dir)))
+    if not runs:
+        raise BadInput(f"none of the {len(names)} run directories has finished (no {SUMMARY})")
+    return Sources(f"{len(names)} run directories", runs, dict(left_out), len(names))
 
 
 def status_text(counts: dict[str, int]) -> str:
