@@ -112,6 +112,7 @@ class MasterService:
         self.parked: deque[tuple[float, Any, str, int]] = deque()  # (since, query, worker, want)
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.workers_seen: set[str] = set()  # every worker that ever joined, for the summary
+        self.workers_before: set[str] = set()  # ... and those of the masters before a resume
         # this master incarnation: a resumed master ignores results of jobs its dead
         # predecessor issued, whose ids it reuses
         self.issuer = uuid.uuid4().hex[:12]
@@ -290,7 +291,7 @@ class MasterService:
         result["lease_expired"] = self.counters.lease_expired
         result["passed_over"] = self.counters.passed_over
         result["workers_lost"] = self.counters.workers_lost
-        result["workers_seen"] = len(self.workers_seen)
+        result["workers_seen"] = len(self.workers_seen | self.workers_before)
         result["jobs_sent"] = self.counters.jobs_sent
         result["failures"] = self.counters.failures
         result["idle_replies"] = self.counters.idle_replies
@@ -658,6 +659,10 @@ class MasterService:
                 # who held which job when the checkpoint was taken: a resumed master issues
                 # these jobs again and names their holders in its requeue events
                 "holders": {jid: f.worker for jid, f in self.in_flight.items()},
+                # what a resumed master goes on counting: the workers of the run so far, and
+                # each genome's failed evaluations (MAX_JOB_FAILURES holds across a restart)
+                "workers_seen": self.workers_seen | self.workers_before,
+                "job_failures": dict(self.job_failures),
             }
         )
 
@@ -670,6 +675,8 @@ class MasterService:
             )
         task, search = restore_search(self.spec, state, self.rundir, run_id=self.keys.run_id)
         self.counters = state["counters"] or ServiceCounters()
+        self.workers_before = set(state.get("workers_seen") or ())
+        self.job_failures = dict(state.get("job_failures") or {})
         return task, search
 
 

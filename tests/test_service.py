@@ -209,6 +209,34 @@ def test_a_wall_budget_ends_a_run_that_has_no_worker_left(tmp_path):
         master.close()
 
 
+def test_a_resumed_master_goes_on_counting_the_runs_workers_and_failures(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(TASK, "tiny", "both", None, {"budget.evaluations": "30"}, seed=3)
+    config = session_config("peer", [endpoint], [])
+    first = MasterService(spec, tmp_path / "run", Keys("again"), config, show_progress=False)
+    body = {"worker": "w1", "job_id": 5, "attempt": 0, "genome_id": 7, "error": "boom"}
+    try:
+        for worker in ("w1", "w2"):
+            first._handle("joined", worker)
+        for _ in range(2):
+            first._handle("failure", encode("failure", "again", body))
+        first.checkpoint()
+    finally:
+        first.close()
+    config = session_config("peer", [endpoint], [])
+    resumed = MasterService(
+        spec, tmp_path / "run", Keys("again"), config, resume=True, show_progress=False
+    )
+    try:
+        resumed._handle("joined", "w3")
+        assert resumed.summary()["workers_seen"] == 3
+        # a third failure of genome 7 ends the run, as it would have without the restart
+        resumed._handle("failure", encode("failure", "again", body))
+        assert resumed.failure is not None and "genome 7 failed 3 times" in resumed.failure
+    finally:
+        resumed.close()
+
+
 def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
     creds = tmp_path / "credentials.txt"
     creds.write_text("worker:right-password\n")
