@@ -49,10 +49,12 @@ def _interrupted() -> int:
 FORCED = "interrupted again: stopped at once; the last checkpoint is kept"
 
 
-def _forced() -> bool:
-    """Whether a second Ctrl-C or SIGTERM stopped the run at once (see ForcedStop)."""
+def _interrupted_line(written: str) -> str:
+    """What an interrupted command says after its name: ``written`` names the files it wrote
+    on the way out, unless a second Ctrl-C or SIGTERM stopped it at once (ForcedStop)."""
     run = sys.modules.get("evo_iupg.master.run")
-    return bool(getattr(getattr(run, "StopRequest", None), "forced", False))
+    forced = getattr(getattr(run, "StopRequest", None), "forced", False)
+    return FORCED if forced else f"interrupted{written}"
 
 
 def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
@@ -120,8 +122,7 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         print(f"{prog}: interrupted", file=sys.stderr)
         return _interrupted()
     except KeyboardInterrupt:
-        said = FORCED if _forced() else f"interrupted{_WRITTEN_WHEN_INTERRUPTED['any']}"
-        print(f"{prog}: {said}", file=sys.stderr)
+        print(f"{prog}: {_interrupted_line(_WRITTEN_WHEN_INTERRUPTED['any'])}", file=sys.stderr)
         return _interrupted()
     except OSError as exc:  # a path the user gave that the checks where it entered missed
         if debugging():
@@ -139,10 +140,8 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         return EXIT_INTERNAL
     if isinstance(code, int) and not isinstance(code, bool):
         if code == EXIT_INTERRUPTED:
-            if _forced():
-                print(f"{prog}: {FORCED}", file=sys.stderr)
-            else:
-                print(f"{prog}: interrupted{_WRITTEN_WHEN_INTERRUPTED['full']}", file=sys.stderr)
+            written = _WRITTEN_WHEN_INTERRUPTED["full"]
+            print(f"{prog}: {_interrupted_line(written)}", file=sys.stderr)
             return _interrupted()
         return code
     return 0

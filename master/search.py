@@ -39,16 +39,15 @@ class Counters:
     #: set up by the search that accounts for them)
     steps_by_order: dict[str, int] = field(default_factory=dict)
 
-    def add_dropped_cpu(self, result: Result) -> None:
-        """A result that is not used was still paid for: its CPU counts toward the budget."""
+    def add_cpu(self, result: Result) -> None:
+        """A result's worker's CPU counts toward the budget, whether the result is used or not."""
         if result.worker != "local":
             self.remote_cpu_s += result.cpu_s
 
     def account_cost(self, result: Result) -> None:
         """Add what a result cost: its simulated steps and its worker's CPU."""
         self.steps_simulated += result.steps_simulated
-        if result.worker != "local":
-            self.remote_cpu_s += result.cpu_s
+        self.add_cpu(result)
 
     def account(self, n_envs: int, result: Result) -> None:
         """Add a result's cost and the exact cost of every stopping variant."""
@@ -114,9 +113,9 @@ class HistoryHash:
 def misfit(job: Job, result: Result, objectives: int) -> str | None:
     """Why ``result`` cannot answer ``job`` (None: it can). Checked before a result changes
     anything: one from a worker running other task code must not reach the front."""
-    envs = set(result.values)
-    if not envs <= set(job.training_set):
-        return f"values for environments {sorted(envs - set(job.training_set))} not trained on"
+    envs, trained = set(result.values), set(job.training_set)
+    if not envs <= trained:
+        return f"values for environments {sorted(envs - trained)} not trained on"
     if result.stopped is None and not set(job.envs) <= envs:
         return f"no values for environments {sorted(set(job.envs) - envs)} of the job"
     if any(len(v) != objectives for v in result.values.values()):
@@ -231,7 +230,7 @@ class Search(ABC):
         """Count and log a result that answers no job in flight (late, duplicate, of another
         master); the CPU it cost still counts."""
         self.counters.unknown_results += 1
-        self.counters.add_dropped_cpu(result)
+        self.counters.add_cpu(result)
         self._log_drop(result, reason)
 
     def _log_drop(self, result: Result, reason: str, /, **data: Any) -> None:
