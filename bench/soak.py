@@ -529,8 +529,9 @@ def requeue_fates(
     """What became of each requeue event (job_id, attempt, genome_id, worker, why):
 
     - ``finished``: a later accepted evaluation of the same genome with a higher attempt (a
-      retry is the same genome, a new job id, attempt + 1; a void stop or a resume retries again,
-      attempt + 1 each time);
+      retry is the same job, attempt + 1; a void stop or a resume retries again, attempt + 1
+      each time; an evaluation's ``attempt`` is its job's, also when the lost attempt's result
+      answered it);
     - ``out at end``: the final checkpoint still holds a job of that genome with a higher
       attempt (in flight), or the job itself in the retry queue;
     - ``void``: its epoch ended: a new_environment event after the requeue (shaping clears the

@@ -173,6 +173,15 @@ class DeterministicCrowding(Search):
         job.attempt += 1
         self._queue.appendleft((role, index, job))
 
+    def _queued_retry(self, job_id: int) -> Job | None:
+        return next((job for _, _, job in self._queue if job.job_id == job_id), None)
+
+    def _issue_queued(self, job: Job) -> None:
+        entry = next(entry for entry in self._queue if entry[2] is job)
+        self._queue.remove(entry)
+        self.jobs[job.job_id] = job
+        self._target_of_job[job.job_id] = (entry[0], entry[1])
+
     # --------------------------------------------------------------------- tell
     def tell(self, result: Result) -> None:
         job = self._matching_job(result)

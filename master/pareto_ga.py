@@ -187,9 +187,11 @@ class ParetoShapingGA(Search):
         envs: tuple[int, ...],
         stoppable: bool,
         orders: dict[str, tuple[int, ...]] | None = None,
+        job_id: int | None = None,
     ) -> Job:
+        """A job of ``member`` against the current front; ``job_id``: a retry's (its own)."""
         job = Job(
-            job_id=self._next_job_id,
+            job_id=self._next_job_id if job_id is None else job_id,
             genome_id=member.genome_id,
             genome=member.genome,
             epoch=self.epoch,
@@ -211,7 +213,8 @@ class ParetoShapingGA(Search):
             rule=self.rule,
             orders=orders if self.account_orders and orders else {},
         )
-        self._next_job_id += 1
+        if job_id is None:
+            self._next_job_id += 1
         self.jobs[job.job_id] = job
         self._slot_of_job[job.job_id] = member.slot
         return job
@@ -260,11 +263,19 @@ class ParetoShapingGA(Search):
         return self._job(child, "child", orders[self.order], True, orders)
 
     def _retry(self, old: Job) -> Job:
+        """The job again, against the current front: same id, the next attempt."""
         member = self.population[self._slot_of_job[old.job_id]]
-        job = self._job(member, old.kind, old.envs, old.stoppable, old.orders)
-        job.attempt = old.attempt + 1
-        del self._slot_of_job[old.job_id]
+        job = self._job(member, old.kind, old.envs, old.stoppable, old.orders, old.job_id)
+        job.attempt, job.lost = old.attempt + 1, old.lost
         return job
+
+    def _queued_retry(self, job_id: int) -> Job | None:
+        return next((job for job in self._retry_queue if job.job_id == job_id), None)
+
+    def _issue_queued(self, job: Job) -> None:
+        self._retry_queue.remove(job)
+        job.attempt += 1  # as its retry would have been
+        self.jobs[job.job_id] = job
 
     def _requeue(self, job: Job) -> None:
         # a job of an earlier epoch is not retried: its slot is evaluated afresh

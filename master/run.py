@@ -228,6 +228,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "front_history_sha256": search.front_history_sha256,
         "front_history_sha256_at": {str(n): h for n, h in sorted(search.history_at.items())},
         "requeued_jobs": c.requeued_jobs,
+        "late_results_taken": c.late_results_taken,
         "void_stops": c.void_stops,
         "dropped_messages": dropped_messages,
         "dropped_results": c.unknown_results + c.discarded_results,

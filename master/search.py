@@ -31,6 +31,8 @@ class Counters:
     discarded_results: int = 0  # results of an earlier epoch
     unknown_results: int = 0  # no such job or attempt: late, duplicate, or another master's
     requeued_jobs: int = 0  # in-flight jobs handed out again (worker lost, lease expired)
+    #: results of an attempt given up for lost that came before any other attempt's: taken
+    late_results_taken: int = 0
     void_stops: int = 0  # stops decided against a front that has since shrunk: re-evaluated
     remote_cpu_s: float = 0.0  # CPU time reported by workers in other processes
     steps_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
@@ -178,6 +180,7 @@ class Search(ABC):
             return False
         attempt = job.attempt  # the lost attempt (a search may renumber the job it requeues)
         self.counters.requeued_jobs += 1
+        job.lost = (*job.lost, attempt)
         self._requeue(job)
         self._event(
             "requeue",
@@ -192,6 +195,14 @@ class Search(ABC):
     @abstractmethod
     def _requeue(self, job: Job) -> None:
         """Put a job taken back from ``jobs`` in line to be issued again."""
+
+    @abstractmethod
+    def _queued_retry(self, job_id: int) -> Job | None:
+        """The job ``job_id`` if it is in line to be issued again, else None."""
+
+    @abstractmethod
+    def _issue_queued(self, job: Job) -> None:
+        """Take ``job`` out of the line into ``jobs``, as :meth:`ask` would have issued it."""
 
     @abstractmethod
     def best(self) -> list[dict[str, Any]]:
@@ -214,24 +225,49 @@ class Search(ABC):
         return out
 
     def _matching_job(self, result: Result) -> Job | None:
-        """The in-flight job a result answers, or None (counted and logged as a drop)."""
+        """The job a result answers, or None (counted and logged as a drop): the attempt out,
+        or an earlier one given up for lost (its lease ran out, its worker seemed gone) whose
+        result comes first. The first answer wins: a step longer than the lease, or a worker
+        cut off for a while, still gets its job done; the other attempt's result is dropped."""
         job = self.jobs.get(result.job_id)
-        if job is None or job.attempt != result.attempt or job.genome_id != result.genome_id:
+        queued = job is None
+        if queued:
+            job = self._queued_retry(result.job_id)
+        late = job is not None and result.attempt in job.lost
+        if (
+            job is None
+            or job.genome_id != result.genome_id
+            or not (late or (not queued and job.attempt == result.attempt))
+        ):
             self.drop_unknown(result, "unknown or duplicate")
             return None
         why = misfit(job, result, len(self.task.objectives))
-        if why is not None:  # another task's code, or a corrupted message: evaluated again
-            self.drop_unknown(result, f"does not fit its job: {why}")
-            self.requeue(job.job_id, "its result did not fit", result.worker)
+        if why is not None:  # another task's code, or a corrupted message
+            self.drop_unknown(result, f"does not fit its job: {why}", fits=False)
+            if not late:  # evaluated again (a late attempt's job is out or in line already)
+                self.requeue(job.job_id, "its result did not fit", result.worker)
             return None
+        if late:
+            if queued:
+                self._issue_queued(job)
+            self.counters.late_results_taken += 1
+            self._event(
+                "late_result", job_id=job.job_id, attempt=result.attempt, worker=result.worker
+            )
         return job
 
-    def drop_unknown(self, result: Result, reason: str) -> None:
-        """Count and log a result that answers no job in flight (late, duplicate, of another
-        master); the CPU it cost still counts."""
+    def drop_unknown(self, result: Result, reason: str, fits: bool = True) -> None:
+        """Count and log a result that answers no job (a duplicate, another master's): what it
+        cost still counts, its steps in ``steps_simulated`` and in its event (the log's steps
+        sum to the summary's). A result that does not fit its job (``fits`` False: another
+        task's code, a garbled message) counts its CPU only: its steps are not to be trusted."""
         self.counters.unknown_results += 1
-        self.counters.add_cpu(result)
-        self._log_drop(result, reason)
+        if fits:
+            self.counters.account_cost(result)
+            self._log_drop(result, reason, steps_simulated=result.steps_simulated)
+        else:
+            self.counters.add_cpu(result)
+            self._log_drop(result, reason)
 
     def _log_drop(self, result: Result, reason: str, /, **data: Any) -> None:
         self._event(

@@ -6,14 +6,14 @@ search for jobs while requests are parked, requeues the jobs of vanished workers
 leases, publishes the front whenever it changes, and checkpoints every ``checkpoint_s``.
 
 Exactly once: a job goes to the one worker whose ``get`` it answers; every job has an id and
-an attempt; the search accepts one result per (id, attempt) and drops late, duplicate and
-stale-epoch ones (counted). A requeued job gets a new attempt, so the old attempt's result,
-should it still come, is dropped.
+an attempt; the search accepts one result per job and drops duplicate and stale-epoch ones
+(counted). A requeued job goes out again as its next attempt; the first attempt to answer
+wins, the lost one included (a step longer than the lease, a worker cut off for a while).
 
 A run that cannot go on ends with :class:`RunFailed` (checkpoint and summary written) instead of
 waiting forever: when every worker still there has reported that it cannot build the task, or
 when one genome's evaluation has failed ``MAX_JOB_FAILURES`` times (a task that raises on a
-genome raises on every attempt).
+genome raises on every attempt; a worker lost while evaluating it counts as a failure).
 """
 
 from __future__ import annotations
@@ -123,6 +123,7 @@ class MasterService:
         self.job_failures: dict[int, int] = {}  # genome -> failed evaluations
         self.failure: str | None = None  # set when the run cannot go on
         self._said_capacity = False  # see _check_capacity
+        self._said_late = False  # see _on_result
         self._starved_since: float | None = None
         if resume:
             self.rundir = RunDir(self.out, resume=resume)
@@ -405,9 +406,26 @@ class MasterService:
             return
         entry = self.in_flight.get(result.job_id)
         if entry is not None and entry.job.attempt == result.attempt:
-            del self.in_flight[result.job_id]  # a late earlier attempt leaves the lease alone
+            del self.in_flight[result.job_id]
             self._requeue_passed_over(entry.worker, (result.job_id, result.attempt))
+            entry = None
+        late = self.search.counters.late_results_taken
         self.search.tell(result)
+        if self.search.counters.late_results_taken > late:
+            # an attempt given up for lost answered first: the one still out is not awaited
+            if entry is not None:
+                del self.in_flight[result.job_id]
+            if not self._said_late:
+                self._said_late = True
+                log.warning(
+                    "job %d's result came from worker %s after its lease had run out and the "
+                    "job had gone out again: taken, the other attempt's work is lost. A worker "
+                    "is heard from between steps only: if one step can take longer than "
+                    "lease_s (%.3g s), raise lease_s",
+                    result.job_id,
+                    result.worker,
+                    self.lease_s,
+                )
 
     def _requeue_passed_over(self, worker: str, key: tuple[int, int]) -> None:
         """Requeue the jobs sent to ``worker`` before the one whose result arrived and still
@@ -483,9 +501,12 @@ class MasterService:
         if entry is not None and entry.job.attempt == attempt:
             del self.in_flight[job_id]
             self.search.requeue(job_id, "failed", worker)
-        # a retry is a new job of the same genome: count by genome
-        key = job_id if genome_id is None else genome_id
-        failures = self.job_failures[key] = self.job_failures.get(key, 0) + 1
+        self._count_failure(job_id if genome_id is None else genome_id, job_id, worker, error)
+
+    def _count_failure(self, genome_id: int, job_id: int, worker: str, error: str) -> None:
+        """One more failed evaluation of ``genome_id`` (by genome: its retries are its own
+        jobs); at MAX_JOB_FAILURES the run cannot go on."""
+        failures = self.job_failures[genome_id] = self.job_failures.get(genome_id, 0) + 1
         if failures >= MAX_JOB_FAILURES and self.failure is None:
             self.failure = (
                 f"the evaluation of genome {genome_id} failed {failures} times, last as job "
@@ -516,7 +537,16 @@ class MasterService:
 
     def _on_worker_gone(self, worker: str) -> None:
         self.gone.add(worker)
-        self.sent_to.pop(worker, None)
+        # a worker evaluates its jobs in the order sent: the first still out with it is the
+        # one it was evaluating (or about to), which may be what ended it
+        running = next(
+            (
+                self.in_flight[k[0]].job
+                for k in self.sent_to.pop(worker, ())
+                if self._out_with(worker, *k)
+            ),
+            None,
+        )
         # its parked requests would hand jobs to nobody
         self.parked = deque(entry for entry in self.parked if entry[2] != worker)
         lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
@@ -525,6 +555,16 @@ class MasterService:
             log.warning("worker %s is gone; its %d jobs go out again", worker, len(lost))
         for job_id in lost:
             self.search.requeue(job_id, "worker gone", self.in_flight.pop(job_id).worker)
+        if running is not None:
+            # a genome that crashes its simulator kills each worker that takes it: counted as
+            # a failed evaluation, so that it ends the run rather than every worker in turn
+            # (a worker lost for another reason costs an innocent genome one count)
+            self._count_failure(
+                running.genome_id,
+                running.job_id,
+                worker,
+                "its worker was lost while evaluating it (killed, crashed, or cut off)",
+            )
 
     def _expire_leases(self, now: float) -> None:
         expired = [jid for jid, f in self.in_flight.items() if f.deadline < now]

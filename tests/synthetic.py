@@ -8,6 +8,7 @@ from the per-evaluation generator checks that stopped evaluations consume a pref
 
 from __future__ import annotations
 
+import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -89,3 +90,18 @@ class ArrayEncodedTask(SyntheticTask):
 
     def decode_genome(self, data: Any) -> Any:
         return np.asarray(data, dtype=np.float64)
+
+
+class SlowStepTask(SyntheticTask):
+    """The synthetic task with every step sleeping ``step_s``: steps that outlast a lease."""
+
+    fields: ClassVar[dict[str, Field]] = {
+        **SyntheticTask.fields,
+        "step_s": Field(float, 0.1, 0.0, 10.0, "seconds each step sleeps"),
+    }
+
+    def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
+        step_s = float(self.config["step_s"])
+        for h in super().episode(genome, env_id, rng):
+            time.sleep(step_s)
+            yield h

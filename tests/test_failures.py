@@ -91,6 +91,43 @@ def test_a_run_whose_local_workers_have_all_exited_ends_in_one_line(tmp_path):
     assert json.loads((out / "summary.json").read_text())["stop_reason"] == "failed"
 
 
+def test_a_genome_that_kills_every_worker_that_takes_it_ends_the_run(tmp_path):
+    """Remote workers restarted as they die (a supervisor, a restart policy) each take the
+    genome again: the third death while evaluating it ends the run, in one line naming the
+    genome. Before, workers died and came back for ever."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    out = tmp_path / "run"
+    master = subprocess.Popen(
+        [*command("evo-master"), "failing_tasks:KillsItsWorker", "--preset", "tiny",
+         "--run-id", "killer", "--listen", endpoint, "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=HERE,
+    )  # fmt: skip
+    codes = []
+    try:
+        for i in range(6):  # a supervisor that restarts each worker that dies
+            if master.poll() is not None:
+                break
+            worker = subprocess.run(
+                [*command("evo-worker"), "--run-id", "killer", "--connect", endpoint,
+                 "--id", f"w{i}", "--max-idle-s", "20"],
+                capture_output=True, text=True, timeout=60, check=False, cwd=HERE,
+            )  # fmt: skip
+            codes.append(worker.returncode)
+        _, err = master.communicate(timeout=60)
+    finally:
+        master.kill()
+        master.wait()
+    assert master.returncode == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "failed 3 times" in last and "its worker was lost while evaluating it" in last
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "failed" and summary["evaluations"] == 0
+    # each death counts against the genome its worker was evaluating: the first worker's
+    # two jobs take turns, so the third death of one of them comes by the fifth worker
+    deaths = codes.count(3)
+    assert summary["workers_lost"] == deaths and 3 <= deaths <= 5, (codes, err)
+
+
 def test_a_worker_whose_task_cannot_start_there_says_why_and_the_run_ends_with_it(tmp_path):
     """Not only a missing extra: whatever a worker's task raises as it is built reaches the
     master, which ends the run with it once no worker can run the task."""

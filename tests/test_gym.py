@@ -234,9 +234,10 @@ def test_a_serial_run_whose_environment_fails_mid_run_ends_in_one_line_and_resum
     assert summary["stop_reason"] == "failed" and summary["evaluations"] == 0
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
     assert [e["job_id"] for e in events if e["type"] == "failure"] == [0]
-    # the checkpoint holds the job: a resume evaluates it again (and, unmended, fails alike)
+    # the checkpoint holds the job: a resume evaluates it again, as the same job (and,
+    # unmended, fails alike)
     again = evo("run", "--resume", str(out), "--workers", "0", "--quiet", cwd=HERE)
-    assert again.returncode == 1 and f"as job 1: {error}" in again.stderr, again.stderr
+    assert again.returncode == 1 and f"as job 0: {error}" in again.stderr, again.stderr
 
 
 def test_check_names_an_environment_that_raises_mid_episode_and_does_not_crash():
@@ -265,6 +266,21 @@ def test_own_environment_through_module_colon_id(tmp_path):
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["task"] == "gym"
+
+
+def test_a_run_whose_rewards_pass_a_bound_says_so_once(tmp_path):
+    """The corridor pays 1 per step: with hi = 0.5 every step counts as the best there is, and
+    the run succeeds at once. Before, only evo check said so; the run said nothing."""
+    res = evo(
+        "run", "gym", "--preset", "tiny", "--workers", "0", "--quiet",
+        "--set", "env_id=gym_envs:Corridor-v0", "--set", "reward_bounds=0,0.5",
+        "--set", "budget.evaluations=30", "--out", str(tmp_path / "run"), cwd=HERE,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    said = [line for line in res.stderr.splitlines() if "reward_bounds' hi = 0.5" in line]
+    assert len(said) == 1, res.stderr
+    assert "a reward of 1 is above reward_bounds' hi = 0.5 and counts as hi" in said[0]
+    assert "widen reward_bounds" in said[0]
 
 
 def test_own_task_subclass_with_its_environment_preset(tmp_path):

@@ -101,21 +101,60 @@ def test_results_of_an_earlier_epoch_are_discarded():
         assert m.epoch == ga.epoch
 
 
-def test_duplicates_and_requeues_are_handled_once():
+def test_a_lost_attempt_that_answers_first_is_taken_and_the_retry_dropped():
+    """A job requeued (its lease ran out) keeps its id; if the lost attempt's result comes
+    before the retry's, it answers the job, and the retry's result is a duplicate."""
     s = spec("both")
     task, ga = build(s)
     job = ga.ask()
     res = evaluate(task, job, s.seed, s.stopping)
     assert ga.requeue(job.job_id, "lease expired")
     retry = ga.ask()
-    assert retry.genome_id == job.genome_id and retry.attempt == job.attempt + 1
-    ga.tell(res)  # the first attempt comes back late: dropped
-    assert ga.counters.unknown_results == 1 and ga.counters.evaluations == 0
+    assert (retry.job_id, retry.genome_id) == (job.job_id, job.genome_id)
+    assert retry.attempt == job.attempt + 1 and retry.lost == (0,)
+    ga.tell(res)  # the first attempt comes back late, before the retry: taken
+    assert ga.counters.evaluations == 1 and ga.counters.late_results_taken == 1
+    assert job.job_id not in ga.jobs
+    events = ga.drain_events()
+    late = [e for e in events if e["type"] == "late_result"]
+    assert [(e["job_id"], e["attempt"]) for e in late] == [(job.job_id, 0)]
+    (evaluation,) = [e for e in events if e["type"] == "evaluation"]
+    assert evaluation["attempt"] == 1  # the job's retries: requeues + void stops
     res2 = evaluate(task, retry, s.seed, s.stopping)
-    ga.tell(res2)
-    ga.tell(res2)  # and twice: dropped
+    ga.tell(res2)  # the retry's result: a duplicate
+    ga.tell(res)  # and the first again
     assert ga.counters.evaluations == 1 and ga.counters.unknown_results == 2
     assert ga.counters.requeued_jobs == 1
+    # the duplicates were simulated: their steps count, and their events carry them
+    dropped = [e for e in ga.drain_events() if e["type"] == "dropped_result"]
+    assert [e["steps_simulated"] for e in dropped] == [res2.steps_simulated, res.steps_simulated]
+    assert ga.counters.steps_simulated == 2 * res.steps_simulated + res2.steps_simulated
+
+
+def test_a_lost_attempt_that_answers_before_its_retry_went_out_takes_the_retry_out_of_line():
+    s = spec("both")
+    task, ga = build(s)
+    first, other = ga.ask(), ga.ask()
+    res = evaluate(task, first, s.seed, s.stopping)
+    assert ga.requeue(first.job_id, "worker gone")
+    ga.tell(res)  # its retry is still in line
+    assert ga.counters.evaluations == 1 and ga.counters.late_results_taken == 1
+    assert not ga._retry_queue and first.job_id not in ga.jobs
+    nxt = ga.ask()  # a new job, not the retry
+    assert nxt.job_id not in (first.job_id, other.job_id)
+
+
+def test_only_a_lost_attempt_is_taken_late():
+    """An attempt that was never given up for lost (a forged or garbled one) answers nothing."""
+    s = spec("both")
+    task, ga = build(s)
+    job = ga.ask()
+    res = evaluate(task, job, s.seed, s.stopping)
+    ga.requeue(job.job_id, "lease expired")
+    res.attempt = 5
+    ga.tell(res)
+    assert ga.counters.evaluations == 0 and ga.counters.unknown_results == 1
+    assert ga.ask().job_id == job.job_id  # the retry is still in line
 
 
 def test_the_hashed_front_changes_rebuild_every_front_of_the_run():

@@ -386,9 +386,12 @@ def test_a_cut_longer_than_the_link_lease_loses_the_worker_and_it_reconnects(par
     assert cut_at <= first < restore_at, "the requeue did not happen during the cut"
     assert retried_by(events, "wlo", first, restore_at), "wlo finished no requeued job"
     assert sum(e["attempt"] for e in seen["evals"]) == len(seen["requeues"])
-    # a result sent while the link was down dies with it; one that got through anyway would
-    # be dropped (counted by check_exact): none of a requeued job is accepted
-    assert not {e["job_id"] for e in seen["evals"]} & {e["job_id"] for e in requeued}
+    # a result sent while the link was down dies with it; one that got through anyway came
+    # after the retry's and was dropped (counted by check_exact): each requeued job was
+    # answered by its retry, on wlo
+    ids = {e["job_id"] for e in requeued}
+    answers = [e for e in seen["evals"] if e["job_id"] in ids]
+    assert {e["worker"] for e in answers} == {"wlo"} and summary["late_results_taken"] == 0
     # the worker's session reconnected by itself and it went on working
     assert len(p.evaluations("wns", since=restore_at)) >= 3
     assert summary["stop_reason"] == "budget.evaluations"

@@ -26,9 +26,9 @@ from harness import drive, refused_a_link
 TASK = "synthetic:SyntheticTask"
 
 
-def serve(tmp_path, sets, n_workers=3, run_id="t1", before_run=None, **worker_kw):
+def serve(tmp_path, sets, n_workers=3, run_id="t1", before_run=None, task=TASK, **worker_kw):
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    spec = resolve_spec(TASK, "tiny", "both", None, sets, seed=3)
+    spec = resolve_spec(task, "tiny", "both", None, sets, seed=3)
     keys = Keys(run_id)
     master = MasterService(
         spec, tmp_path / "run", keys, session_config("peer", [endpoint], []), show_progress=False
@@ -356,6 +356,31 @@ def test_jobs_a_worker_passed_over_are_requeued_when_a_later_ones_result_arrives
     lost_genomes = {e["genome_id"] for e in requeues}
     assert all(sum(e["genome_id"] == g for e in evaluated) == 1 for g in lost_genomes)
     assert summary["evaluations"] == 80 and summary["wall_s"] < 60
+
+
+def test_steps_longer_than_the_lease_still_get_their_jobs_done_and_it_is_said(tmp_path, caplog):
+    """A worker is heard from between steps only: with every step longer than the lease each
+    attempt is given up for lost before it ends. Its result, coming before the retry's,
+    answers the job; before, every attempt's result came too late and the run never moved."""
+    sets = {
+        "budget.evaluations": "6",
+        "budget.wall_s": "60",  # a run that never moves ends here, and fails the test
+        "steps_per_env": "2",
+        "step_s": "0.4",
+        "lease_s": "0.3",
+    }
+    with caplog.at_level("WARNING", logger="evo.master"):
+        summary, _ = serve(tmp_path, sets, n_workers=2, task="synthetic:SlowStepTask")
+    assert summary["stop_reason"] == "budget.evaluations"
+    assert summary["evaluations"] == 6
+    assert summary["lease_expired"] >= 1 and summary["late_results_taken"] >= 1
+    events = read_events(tmp_path / "run")
+    late = [e for e in events if e["type"] == "late_result"]
+    assert len(late) == summary["late_results_taken"]
+    accepted = [e["job_id"] for e in events if e["type"] == "evaluation"]
+    assert len(accepted) == len(set(accepted)) == 6
+    said = [r.getMessage() for r in caplog.records if "raise lease_s" in r.getMessage()]
+    assert len(said) == 1, said
 
 
 def test_a_worker_that_asks_after_the_grace_still_hears_done(tmp_path):

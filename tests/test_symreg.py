@@ -159,3 +159,19 @@ def test_a_crowding_result_without_outputs_leaves_its_job_out_for_a_resume():
         search.tell(result)
     assert job.job_id in search.jobs
     assert (search._outstanding, search.counters.evaluations) == (outstanding, evaluations)
+
+
+def test_crowding_takes_a_lost_attempts_result_and_does_not_hand_its_job_out_again():
+    spec = resolve_spec("symreg", "tiny", "both", None, {}, 1)
+    task, search = build(spec)
+    job = search.ask()
+    result = evaluate(task, job, 1, Stopping.parse("both"))
+    assert search.requeue(job.job_id, "lease expired")
+    evaluations = search.counters.evaluations
+    search.tell(result)  # the lost attempt, before its retry went out
+    assert search.counters.evaluations == evaluations + 1
+    assert search.counters.late_results_taken == 1
+    asked = []
+    while (nxt := search.ask()) is not None:
+        asked.append(nxt.job_id)
+    assert job.job_id not in asked

@@ -75,6 +75,9 @@ class Job:
     rule: str = "strict"
     #: orders whose exact cost to account for (a run without stopping): name -> order of envs
     orders: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    #: earlier attempts given up for lost (requeued): should one's result still come before
+    #: another attempt's, it answers the job (the master's own, never sent)
+    lost: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)

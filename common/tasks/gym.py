@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import json
+import logging
 import os
 import sys
 import warnings
@@ -47,6 +48,8 @@ from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
 
 EXTRA_HINT = "pip install -e '.[gym]' (gymnasium and mo-gymnasium)"
 LINEAR_RANGE = (-8.0, 8.0)
+
+log = logging.getLogger("evo.gym")
 
 
 def import_gymnasium() -> Any:
@@ -277,6 +280,7 @@ class GymTask(Task):
         self._lo, self._hi = reward_bounds(
             self._reward_space, list(config["reward_bounds"]), self.env_id
         )
+        self._said_clipped: set[tuple[int, str]] = set()  # see _say_clipped
         k = self._lo.size
         given = [float(x) for x in config["thresholds"]]
         if len(given) not in (1, k):
@@ -375,8 +379,34 @@ class GymTask(Task):
             )
         if np.isnan(r).any():  # a broken environment: no score would be its own
             raise BrokenEpisode(f"{self.env_id}: a step's reward is NaN")
-        h = np.clip((r - self._lo) / (self._hi - self._lo), 0.0, 1.0)
-        return tuple(float(x) for x in h)
+        h = (r - self._lo) / (self._hi - self._lo)
+        if np.any(h > 1.0) or np.any(h < 0.0):
+            self._say_clipped(r)
+        return tuple(float(x) for x in np.clip(h, 0.0, 1.0))
+
+    def _say_clipped(self, r: np.ndarray) -> None:
+        """Say, once per objective and side, that a reward fell outside its bounds: clipped,
+        every step above ``hi`` is the best there is, and a run may succeed at once with
+        genomes no better than random (``evo check`` measures how often)."""
+        for k, x in enumerate(r):
+            for side, out, bound in (
+                ("hi", x > self._hi[k], self._hi[k]),
+                ("lo", x < self._lo[k], self._lo[k]),
+            ):
+                if out and (k, side) not in self._said_clipped:
+                    self._said_clipped.add((k, side))
+                    which = "a reward" if r.size == 1 else f"reward value {k}"
+                    log.warning(
+                        "%s: %s of %g is %s reward_bounds' %s = %g and counts as %s; "
+                        "widen reward_bounds (evo check says how often)",
+                        self.env_id,
+                        which,
+                        x,
+                        "above" if side == "hi" else "below",
+                        side,
+                        bound,
+                        side,
+                    )
 
     # ---------------------------------------------------------------- simulation
     def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
