@@ -286,6 +286,44 @@ class ParetoShapingGA(Search):
             return
         self._retry_queue.append(job)
 
+    def discard(self, job_id: int, error: str) -> bool:
+        job = self.jobs.pop(job_id, None)
+        if job is None:
+            job = self._queued_retry(job_id)
+            if job is None:
+                return False
+            self._retry_queue.remove(job)
+        slot = self._slot_of_job.pop(job_id)
+        member = self.population[slot]
+        self.counters.discarded_genomes += 1
+        self._event(
+            "discarded_genome",
+            job_id=job_id,
+            genome_id=job.genome_id,
+            kind=job.kind,
+            slot=slot,
+            error=error,
+        )
+        if job.epoch != self.epoch or member.genome_id != job.genome_id:
+            return True  # its slot was given up at a shaping step already
+        if job.kind == "reeval":  # a front member that cannot be scored on the new set
+            self._reeval_outstanding.discard(slot)
+            self.front.remove(slot)
+        self._make_stale(slot)
+        if job.kind == "reeval" and not self._reeval_outstanding and not self._reeval_queue:
+            self._finish_shaping()
+        return True
+
+    def stuck(self) -> str:
+        if self.done or len(self.front) or self.jobs or self._retry_queue:
+            return ""
+        if self._unissued_init or self._reeval_queue:
+            return ""
+        return (
+            f"no genome is left to carry the search on: the front is empty and nothing is out "
+            f"({self.counters.discarded_genomes} genomes discarded, on_failure = discard)"
+        )
+
     # --------------------------------------------------------------------- tell
     def tell(self, result: Result) -> None:
         """Take one result. Late, duplicate and stale-epoch results are dropped and counted."""

@@ -81,10 +81,10 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
     path = Path(run_dir) / CONFIG
     stored = read_json(path)
     try:
-        load_task_class(stored["task"])
-        return RunSpec(
-            stored["task"], stored["preset"], Stopping.parse(stored["stopping"]), stored["config"]
-        )
+        cls = load_task_class(stored["task"])
+        # a key added since the run was made takes its default, as the run behaved before it
+        config = {key: f.default for key, f in cls.config_fields().items()} | stored["config"]
+        return RunSpec(stored["task"], stored["preset"], Stopping.parse(stored["stopping"]), config)
     except (ValueError, KeyError, TypeError) as exc:
         raise BadInput(f"{path}: unusable run config ({type(exc).__name__}: {exc})") from None
 
@@ -148,6 +148,11 @@ def build(spec: RunSpec) -> tuple[Task, Search]:
         return task, DeterministicCrowding(task, rng, population, budget, order, account_orders)
     rule = spec.config["dominance"]
     return task, ParetoShapingGA(task, rng, population, budget, order, rule, account_orders)
+
+
+def discards_failed_genomes(spec: RunSpec) -> bool:
+    """Does the run go on without a genome whose evaluation keeps failing (``on_failure``)?"""
+    return spec.config.get("on_failure") == "discard"
 
 
 def checked_task(spec: RunSpec) -> Task:
@@ -229,6 +234,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "front_history_sha256_at": {str(n): h for n, h in sorted(search.history_at.items())},
         "requeued_jobs": c.requeued_jobs,
         "late_results_taken": c.late_results_taken,
+        "discarded_genomes": c.discarded_genomes,
         "void_stops": c.void_stops,
         "dropped_messages": dropped_messages,
         "dropped_results": c.unknown_results + c.discarded_results,
@@ -310,8 +316,11 @@ def run_serial(
                 try:
                     result = evaluate(task, job, spec.seed, spec.stopping)
                 except Exception as exc:  # the task's code raised, as a worker would report
-                    failure = _evaluation_failed(search, job, exc)
-                    break
+                    failure = _evaluation_failed(search, job, exc, discards_failed_genomes(spec))
+                    if failure:
+                        break
+                    rundir.log(search.drain_events())
+                    continue
                 search.tell(result)
                 rundir.log(search.drain_events())
                 progress.update(search)
@@ -338,9 +347,10 @@ def run_serial(
     return result
 
 
-def _evaluation_failed(search: Search, job: Job, exc: Exception) -> str:
-    """Log a failed evaluation as a worker's failure is logged and say why the run stops: in
-    one process an evaluation is deterministic, so a retry would fail alike. The job stays in
+def _evaluation_failed(search: Search, job: Job, exc: Exception, discard: bool) -> str:
+    """Log a failed evaluation as a worker's failure is logged; with ``discard`` give up on
+    its genome and return "" if the search can go on, else say why the run stops: in one
+    process an evaluation is deterministic, so a retry would fail alike. The job stays in
     flight, so ``--resume`` (once the task is mended) evaluates it again."""
     if debugging():
         traceback.print_exc()
@@ -348,5 +358,12 @@ def _evaluation_failed(search: Search, job: Job, exc: Exception) -> str:
     search.events.append(
         {"type": "failure", "worker": "local", "job_id": job.job_id, "error": error}
     )
+    failed = f"the evaluation of genome {job.genome_id} failed, as job {job.job_id}: {error}"
+    if discard:
+        search.discard(job.job_id, error)
+        stuck = search.stuck()
+        if not stuck:
+            return ""
+        failed = stuck
     search.stop_reason = "failed"
-    return f"the evaluation of genome {job.genome_id} failed, as job {job.job_id}: {error}"
+    return failed

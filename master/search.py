@@ -33,6 +33,7 @@ class Counters:
     requeued_jobs: int = 0  # in-flight jobs handed out again (worker lost, lease expired)
     #: results of an attempt given up for lost that came before any other attempt's: taken
     late_results_taken: int = 0
+    discarded_genomes: int = 0  # given up on: their evaluation kept failing (on_failure)
     void_stops: int = 0  # stops decided against a front that has since shrunk: re-evaluated
     remote_cpu_s: float = 0.0  # CPU time reported by workers in other processes
     steps_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
@@ -203,6 +204,16 @@ class Search(ABC):
     @abstractmethod
     def _issue_queued(self, job: Job) -> None:
         """Take ``job`` out of the line into ``jobs``, as :meth:`ask` would have issued it."""
+
+    def discard(self, job_id: int, error: str) -> bool:
+        """Give up on the job's genome, whose evaluation keeps failing (``on_failure`` =
+        ``discard``): it leaves the search as a dominated genome would. False if the job is
+        neither out nor in line."""
+        raise NotImplementedError(f"{type(self).__name__} cannot discard a genome")
+
+    def stuck(self) -> str:
+        """Why the search cannot go on now that genomes were discarded, or ""."""
+        return ""
 
     @abstractmethod
     def best(self) -> list[dict[str, Any]]:

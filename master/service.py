@@ -42,7 +42,14 @@ from evo_iupg.common.transport.wire import (
     results_from_wire,
 )
 from evo_iupg.master.progress import Progress
-from evo_iupg.master.run import RunSpec, StopRequest, build, restore_search, summary
+from evo_iupg.master.run import (
+    RunSpec,
+    StopRequest,
+    build,
+    discards_failed_genomes,
+    restore_search,
+    summary,
+)
 from evo_iupg.master.rundir import RunDir, read_checkpoint
 from evo_iupg.master.search import Search
 
@@ -124,6 +131,7 @@ class MasterService:
         self.failure: str | None = None  # set when the run cannot go on
         self._said_capacity = False  # see _check_capacity
         self._said_late = False  # see _on_result
+        self._discards = discards_failed_genomes(spec)
         self._starved_since: float | None = None
         if resume:
             self.rundir = RunDir(self.out, resume=resume)
@@ -505,13 +513,21 @@ class MasterService:
 
     def _count_failure(self, genome_id: int, job_id: int, worker: str, error: str) -> None:
         """One more failed evaluation of ``genome_id`` (by genome: its retries are its own
-        jobs); at MAX_JOB_FAILURES the run cannot go on."""
+        jobs); at MAX_JOB_FAILURES the run cannot go on, or (``on_failure`` = ``discard``)
+        goes on without the genome."""
         failures = self.job_failures[genome_id] = self.job_failures.get(genome_id, 0) + 1
-        if failures >= MAX_JOB_FAILURES and self.failure is None:
-            self.failure = (
-                f"the evaluation of genome {genome_id} failed {failures} times, last as job "
-                f"{job_id} on worker {worker}: {error}"
-            )
+        if failures < MAX_JOB_FAILURES or self.failure is not None:
+            return
+        said = (
+            f"the evaluation of genome {genome_id} failed {failures} times, last as job "
+            f"{job_id} on worker {worker}: {error}"
+        )
+        if not self._discards:
+            self.failure = said
+            return
+        if self.search.discard(job_id, error):
+            log.warning("%s; the genome is discarded (on_failure = discard)", said)
+        self.failure = self.search.stuck() or None
 
     def _check_workers_can_run(self, now: float, grace_s: float = UNABLE_GRACE_S) -> None:
         """Fail the run once, for UNABLE_GRACE_S on end, no worker that can build the task was

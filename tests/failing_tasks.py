@@ -118,3 +118,13 @@ class HangsInAnEpisode(SyntheticTask):
         while True:  # ended by the test's signals, or its kill
             time.sleep(0.05)
         yield
+
+
+class BlowsUpOnSome(SyntheticTask):
+    """The synthetic task whose simulation blows up on about a third of the genomes (first
+    gene above 0.66), as a physics engine does on a genome that drives it unstable."""
+
+    def episode(self, genome, env_id, rng):
+        if float(np.asarray(genome)[0]) > 0.66:
+            raise FloatingPointError("the simulation blew up")
+        return (yield from super().episode(genome, env_id, rng))

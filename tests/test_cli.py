@@ -40,6 +40,9 @@ BAD_CONFIG_TOML = "population = [unclosed\n"
     [
         (["run", "nosuchtask"], "unknown task"),
         (["run", "symreg", "--set", "nosuchkey=1"], "nosuchkey"),
+        # crowding compares each child with its parent: no genome can be left out
+        (["run", "symreg", "--set", "on_failure=discard"], "on_failure"),
+        (["run", "quadruped", "--set", "on_failure=skip"], "'skip' is not one of stop, discard"),
         (["run", "symreg", "--set", "population=-5"], "population"),
         (["run", "symreg", "--set", "population=many"], "population"),
         (["run", "symreg", "--set", "novalue"], "novalue"),

@@ -134,3 +134,50 @@ def test_a_worker_whose_task_cannot_start_there_says_why_and_the_run_ends_with_i
     last = failed_run_with_two_workers("failing_tasks:CannotStartHere", tmp_path / "run")
     assert "no worker can run task failing_tasks:CannotStartHere" in last
     assert "RuntimeError: no display to open the environment on" in last
+
+
+@pytest.mark.parametrize("workers", ["0", "2"])
+def test_a_run_that_discards_failing_genomes_goes_on_without_them(tmp_path, workers):
+    """on_failure = discard: a genome whose evaluation keeps failing (3 times with workers,
+    once serially: there it is deterministic) leaves the population and the run goes on to
+    its budget; the default stops the run at the first such genome."""
+    out = tmp_path / "run"
+    res = evo(
+        "run", "failing_tasks:BlowsUpOnSome", "--preset", "tiny", "--workers", workers,
+        "--quiet", "--set", "on_failure=discard", "--set", "budget.evaluations=60",
+        "--out", str(out), cwd=HERE, timeout=180,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "budget.evaluations" and summary["evaluations"] == 60
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    discarded = [e for e in events if e["type"] == "discarded_genome"]
+    assert discarded and len(discarded) == summary["discarded_genomes"]
+    assert all("the simulation blew up" in e["error"] for e in discarded)
+    failures = sum(e["type"] == "failure" for e in events)
+    tries = 1 if workers == "0" else 3
+    assert failures >= tries * len(discarded)
+    # no discarded genome was ever accepted, nor is one on the final front
+    gone = {e["genome_id"] for e in discarded}
+    assert not gone & {e["genome_id"] for e in events if e["type"] == "evaluation"}
+    best = json.loads((out / "best.json").read_text())
+    assert best and not gone & {b["genome_id"] for b in best}
+    # the default: the first such genome stops the run
+    stopped = evo(
+        "run", "failing_tasks:BlowsUpOnSome", "--preset", "tiny", "--workers", workers,
+        "--quiet", "--set", "budget.evaluations=60", "--out", str(tmp_path / "stop"),
+        cwd=HERE, timeout=180,
+    )  # fmt: skip
+    assert stopped.returncode == 1 and "the simulation blew up" in stopped.stderr
+
+
+def test_a_run_whose_every_genome_is_discarded_ends_in_one_line(tmp_path):
+    out = tmp_path / "run"
+    res = evo(
+        "run", "failing_tasks:RaisingTask", "--preset", "tiny", "--workers", "0", "--quiet",
+        "--set", "on_failure=discard", "--out", str(out), cwd=HERE, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 1, res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert "no genome is left to carry the search on" in last and "4 genomes discarded" in last
+    assert json.loads((out / "summary.json").read_text())["discarded_genomes"] == 4

@@ -297,3 +297,49 @@ def test_a_void_stop_costs_its_steps_but_no_variant_counts_it_twice():
     assert void["steps_simulated"] == result.steps_simulated
     again = ga.ask()
     assert again.genome_id == job.genome_id and again.attempt == job.attempt + 1
+
+
+def test_a_discarded_front_member_leaves_the_front_and_shaping_goes_on():
+    """A front member whose re-evaluation on the new environment keeps failing cannot be
+    scored on the new training set: it leaves the front, and the shaping step finishes with
+    the others."""
+    s = spec("both", threshold=0.6)
+    task, ga = build(s)
+    for _ in range(5000):  # to the first shaping step
+        job = ga.ask()
+        if job is not None and job.kind == "reeval":
+            break
+        ga.tell(evaluate(task, job, s.seed, s.stopping))
+    else:
+        pytest.fail("no shaping step")
+    reevals = [job]
+    while (nxt := ga.ask()) is not None:
+        reevals.append(nxt)
+    assert all(j.kind == "reeval" for j in reevals) and len(reevals) == len(ga.front)
+    epoch, version = ga.epoch, ga.front_version
+    slot = ga._slot_of_job[reevals[0].job_id]
+    assert ga.discard(reevals[0].job_id, "the simulation blew up")
+    assert slot not in ga.front and ga.counters.discarded_genomes == 1
+    for j in reevals[1:]:
+        ga.tell(evaluate(task, j, s.seed, s.stopping))
+    # the step finished without it: the front is rebuilt (and may already have conquered)
+    assert ga.front_version > version and ga.live_front() is not None
+    assert slot not in ga.front and ga.epoch >= epoch
+    assert not ga.discard(reevals[0].job_id, "again")  # gone
+    events = [e for e in ga.drain_events() if e["type"] == "discarded_genome"]
+    assert [(e["job_id"], e["kind"]) for e in events] == [(reevals[0].job_id, "reeval")]
+    assert ga.ask() is not None and ga.stuck() == ""
+
+
+def test_a_search_whose_every_genome_is_discarded_says_it_is_stuck():
+    s = spec("both")
+    _, ga = build(s)
+    jobs = []
+    while (job := ga.ask()) is not None:
+        jobs.append(job)
+    assert len(jobs) == len(ga.population)  # the initial genomes, none evaluated
+    for job in jobs[:-1]:
+        ga.discard(job.job_id, "raised")
+        assert ga.stuck() == ""  # one is still out
+    ga.discard(jobs[-1].job_id, "raised")
+    assert "no genome is left" in ga.stuck()

@@ -169,3 +169,23 @@ def test_a_log_shorter_than_its_checkpoint_counted_is_said_and_not_padded(tmp_pa
     assert b"\0" not in log.read_bytes()
     assert log.read_bytes().endswith(b'{"type":"resume"}\n')
     assert f"before the {offset} its checkpoint counted" in capsys.readouterr().err
+
+
+def test_a_run_made_before_a_config_key_existed_resumes_with_its_default(tmp_path):
+    """config.json holds the keys of its day: a key added since (on_failure) takes its
+    default, the behaviour the run had, instead of failing the resume on a missing key."""
+    import sys
+
+    from evo_iupg.common.core.config import PARETO_FIELDS
+    from evo_iupg.master.run import discards_failed_genomes, resolve_spec, spec_from_run_dir
+
+    sys.path.insert(0, str(Path(__file__).parent))  # the synthetic task
+    spec = resolve_spec("synthetic:SyntheticTask", "tiny", "both", None, {}, seed=1)
+    old = {k: v for k, v in spec.config.items() if k != "on_failure"}
+    (tmp_path / "config.json").write_text(
+        json.dumps({"task": spec.task_name, "preset": "tiny", "stopping": "both", "config": old})
+    )
+    again = spec_from_run_dir(tmp_path)
+    assert again.config["on_failure"] == PARETO_FIELDS["on_failure"].default == "stop"
+    assert not discards_failed_genomes(again)
+    assert {k: again.config[k] for k in old} == old

@@ -175,6 +175,17 @@ COMMON_FIELDS: dict[str, Field] = {
     ),
 }
 
+# Keys of the Pareto GA with shaping, which every task of that algorithm understands too.
+PARETO_FIELDS: dict[str, Field] = {
+    "on_failure": Field(
+        str,
+        "stop",
+        help="a genome whose evaluation fails 3 times (raises, or kills its worker): stop the "
+        "run (mend the task, then --resume), or discard the genome and go on",
+        check=one_of("stop", "discard"),
+    ),
+}
+
 # Keys of deterministic crowding, which every task of that algorithm understands too.
 CROWDING_FIELDS: dict[str, Field] = {
     "crossover_rate": Field(float, 1.0, 0.0, 1.0, "probability a pair is crossed"),

@@ -26,7 +26,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from evo_iupg.common.core.bound import Objective
-from evo_iupg.common.core.config import COMMON_FIELDS, CROWDING_FIELDS, Field
+from evo_iupg.common.core.config import COMMON_FIELDS, CROWDING_FIELDS, PARETO_FIELDS, Field
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.genome import BoxSpace
 
@@ -57,7 +57,7 @@ class Task(ABC):
 
     @classmethod
     def config_fields(cls) -> dict[str, Field]:
-        by_algorithm = CROWDING_FIELDS if cls.algorithm == "crowding" else {}
+        by_algorithm = CROWDING_FIELDS if cls.algorithm == "crowding" else PARETO_FIELDS
         return {**COMMON_FIELDS, **by_algorithm, **cls.fields}
 
     # --- declarations ----------------------------------------------------------------------
