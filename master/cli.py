@@ -534,6 +534,13 @@ def report(
     depth: Annotated[
         int | None, typer.Option(help="symreg target depth of fig7.png (default 7, else deepest)")
     ] = None,
+    min_runs: Annotated[
+        int | None,
+        typer.Option(
+            help="Table II and Fig. 5 end at the last k this many runs conquered (the mean at "
+            "k is over the runs that got there; default 2)"
+        ),
+    ] = None,
 ) -> None:
     """Figures (PNG, SVG) and a text summary of each run; with several robot runs, or a
     campaign directory (campaign.json), the cost of shaping per task and stopping variant
@@ -545,22 +552,32 @@ def report(
 
     from evo_iupg.master.analysis.costs import is_cost_source, is_run_dir
     from evo_iupg.master.analysis.generations import write_fig7
-    from evo_iupg.master.analysis.shaping import write_campaign_report, write_runs_report
+    from evo_iupg.master.analysis.shaping import (
+        MIN_RUNS_AT_K,
+        write_campaign_report,
+        write_runs_report,
+    )
     from evo_iupg.master.analysis.sources import is_campaign_dir
     from evo_iupg.master.report import write_report
     from evo_iupg.master.rundir import EVENTS
 
+    if min_runs is not None and min_runs < 1:
+        raise BadInput(f"--min-runs {min_runs}: expected a whole number >= 1")
     command = shlex.join(
         ["evo", "report", *map(str, run_dirs)]
         + (["--depth", str(depth)] if depth is not None else [])
+        + (["--min-runs", str(min_runs)] if min_runs is not None else [])
         + (["--out", str(out)] if out is not None else [])
     )
+    min_runs = MIN_RUNS_AT_K if min_runs is None else min_runs
     campaigns = [p for p in run_dirs if is_campaign_dir(p)]
     fig7_results = []
     if campaigns:
         if len(run_dirs) > 1:
             raise BadInput(f"{campaigns[0]}: a campaign directory is reported on its own")
-        text, paths, fig7_results = write_campaign_report(campaigns[0], out, command, depth)
+        text, paths, fig7_results = write_campaign_report(
+            campaigns[0], out, command, depth, min_runs
+        )
         print(text, end="")
         for path in paths:
             print(path)
@@ -588,7 +605,7 @@ def report(
         if do_fig7:
             text, paths, fig7_results = write_fig7(run_dirs, out or Path("report"), command, depth)
         elif len(run_dirs) > 1:
-            text, paths, _ = write_runs_report(run_dirs, out or Path("report"), command)
+            text, paths, _ = write_runs_report(run_dirs, out or Path("report"), command, min_runs)
         else:
             return
         print(text, end="")

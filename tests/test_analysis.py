@@ -223,6 +223,25 @@ def test_one_run_and_too_few_environments_are_not_called():
     assert list(tail.k) == [1.0, 2.0, 3.0] and list(tail.reached) == [2, 2, 2]
 
 
+def test_a_larger_min_runs_ends_the_curves_where_fewer_runs_got_that_far():
+    """The mean at k is over the runs that conquered k: min_runs trades the curve's length
+    for how many runs each point is the mean of."""
+    rows = [[1.0, 2.0, 3.0, 4.0, 5.0], [1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0], [2.0, 3.0, 5.0]]
+    names = ["a", "b", "c", "d"]
+    assert len(shaping_curve("ws1bs1", "steps", names, rows).k) == 4
+    three = shaping_curve("ws1bs1", "steps", names, rows, min_runs=3)
+    assert list(three.k) == [1.0, 2.0, 3.0] and list(three.reached) == [4, 4, 4]
+    assert len(shaping_curve("ws1bs1", "steps", names, rows, min_runs=1).k) == 5
+    # more than there are runs: the k that every run conquered
+    assert list(shaping_curve("ws1bs1", "steps", names, rows, min_runs=9).k) == [1.0, 2.0, 3.0]
+    # a task's result carries it to its curves and its text
+    (group,) = group_tasks(synthetic_task({v: "linear" for v in VARIANTS}, n=4))
+    cut = task_result(group, min_runs=4)
+    c = cut.curves[("ws1bs1", "steps")]
+    assert cut.min_runs == 4 and c.reached.min() == 4
+    assert len(c.k) < len(task_result(group).curves[("ws1bs1", "steps")].k)
+
+
 def test_a_task_that_conquered_nothing_is_said_so_and_gets_no_fig5(tmp_path):
     walking = synthetic_task({v: "linear" for v in VARIANTS}, n=3)
     stuck = [

@@ -54,6 +54,7 @@ BAD_CONFIG_TOML = "population = [unclosed\n"
         (["run", "symreg", "--config", "{malformed}"], "malformed.toml"),
         (["run", "symreg", "--config", "{badjson}"], "badjson.json"),
         (["master", "symreg", "--listen", "tcp/127.0.0.1:7447", "--lease-ms", "-5"], "lease-ms"),
+        (["report", "{missing}", "{missing}", "--min-runs", "0"], "--min-runs 0: expected"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):

@@ -164,7 +164,7 @@ class ShapingCurve:
     variant: str
     metric: str
     runs: tuple[str, ...]
-    k: np.ndarray  # 1..K, K the last k that MIN_RUNS_AT_K runs conquered
+    k: np.ndarray  # 1..K, K the last k that min_runs runs conquered (MIN_RUNS_AT_K)
     per_run: np.ndarray  # runs x K, NaN after a run's last conquest
     reached: np.ndarray  # runs that conquered at least k
     mean: np.ndarray
@@ -196,14 +196,20 @@ def curve_matrix(rows: list[list[float]]) -> np.ndarray:
 
 
 def shaping_curve(
-    variant: str, metric: str, names: list[str], rows: list[list[float]]
+    variant: str,
+    metric: str,
+    names: list[str],
+    rows: list[list[float]],
+    min_runs: int = MIN_RUNS_AT_K,
 ) -> ShapingCurve | None:
     """The curve of ``rows`` (cumulative cost per conquest, one list per run) up to the last k
-    that ``MIN_RUNS_AT_K`` runs conquered; None when no run conquered anything."""
+    that ``min_runs`` runs conquered; None when no run conquered anything. The mean at k is
+    over the runs that conquered k, so a tail of few runs is the mean of the runs that got
+    that far: a larger ``min_runs`` trades the curve's length for that."""
     per_run = curve_matrix(rows)
     reached = (~np.isnan(per_run)).sum(axis=0)
-    # past the k that fewer than MIN_RUNS_AT_K runs reached, one run would be the mean
-    per_run = per_run[:, reached >= min(MIN_RUNS_AT_K, len(rows))]
+    # past the k that fewer than min_runs runs reached, one run would be the mean
+    per_run = per_run[:, reached >= min(min_runs, len(rows))]
     if per_run.shape[1] == 0:
         return None
     k = np.arange(1, per_run.shape[1] + 1, dtype=float)
@@ -237,6 +243,7 @@ class TaskResult:
     curves: dict[tuple[str, str], ShapingCurve]  # (variant, metric)
     notes: list[str]
     envs: dict[int, tuple[float, int]]  # Fig. 6: size -> (mean envs per genome, runs)
+    min_runs: int = MIN_RUNS_AT_K  # the curves end at the last k this many runs conquered
 
     @property
     def succeeded(self) -> int:
@@ -270,19 +277,23 @@ def _slug(label: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-") or "task"
 
 
-def task_result(group: TaskRuns, slug: str | None = None) -> TaskResult:
+def task_result(
+    group: TaskRuns, slug: str | None = None, min_runs: int = MIN_RUNS_AT_K
+) -> TaskResult:
     """Table II and Fig. 5 of one task: steps of all four variants over one run per seed,
-    CPU seconds of each variant over the runs that ran it."""
+    CPU seconds of each variant over the runs that ran it; each curve up to the last k that
+    ``min_runs`` of its runs conquered."""
     seed_runs = one_run_per_seed(group.runs)
     curves: dict[tuple[str, str], ShapingCurve] = {}
     for v in VARIANTS:
         names = [r.name for r in seed_runs]
-        c = shaping_curve(v, "steps", names, [r.table["conquered"]["steps"][v] for r in seed_runs])
+        rows = [r.table["conquered"]["steps"][v] for r in seed_runs]
+        c = shaping_curve(v, "steps", names, rows, min_runs)
         if c is not None:
             curves[(v, "steps")] = c
         ran = [r for r in group.runs if r.table["variant"] == v]
         rows = [r.table["conquered"]["cpu_s"] for r in ran]
-        c = shaping_curve(v, "cpu_s", [r.name for r in ran], rows)
+        c = shaping_curve(v, "cpu_s", [r.name for r in ran], rows, min_runs)
         if c is not None:
             curves[(v, "cpu_s")] = c
     notes = list(group.notes)
@@ -300,6 +311,7 @@ def task_result(group: TaskRuns, slug: str | None = None) -> TaskResult:
         curves,
         notes,
         task_envs(seed_runs),
+        min_runs,
     )
 
 
@@ -405,7 +417,7 @@ def _reach_lines(r: TaskResult) -> list[str]:
     if len(c.k) < most:
         lines += [
             "",
-            f"the curves end at k = {len(c.k)}: fewer than {MIN_RUNS_AT_K} runs conquered more",
+            f"the curves end at k = {len(c.k)}: fewer than {r.min_runs} runs conquered more",
         ]
     return lines
 
@@ -718,11 +730,16 @@ def draw_fig6(f: Fig6) -> Any:
 
 # -------------------------------------------------------------------------- writing
 def write_shaping_report(
-    sources: Sources, out_dir: Path, command: str, depth: int | None = None
+    sources: Sources,
+    out_dir: Path,
+    command: str,
+    depth: int | None = None,
+    min_runs: int = MIN_RUNS_AT_K,
 ) -> tuple[str, list[Path], list[DepthResult]]:
     """report.md, fig5-<task>.png/.svg per task and fig6.png/.svg for the Pareto-GA runs of
-    ``sources``; Fig. 7 (fig7.*) for its symreg runs. Returns the text, the paths written and
-    Fig. 7's per-depth results (check their ``mismatches``)."""
+    ``sources`` (curves up to the last k that ``min_runs`` runs conquered); Fig. 7 (fig7.*)
+    for its symreg runs. Returns the text, the paths written and Fig. 7's per-depth results
+    (check their ``mismatches``)."""
     from evo_iupg.master.report import _save
 
     shaping = [r for r in sources.runs if r.shaping]
@@ -732,7 +749,7 @@ def write_shaping_report(
     for g in groups:
         slug = _slug(g.label)
         slugs.append(slug if slug not in slugs else f"{slug}-{len(slugs) + 1}")
-    results = [task_result(g, s) for g, s in zip(groups, slugs, strict=True)]
+    results = [task_result(g, s, min_runs) for g, s in zip(groups, slugs, strict=True)]
     per_task = {r.label: {n: v for n, (v, _) in r.envs.items()} for r in results if r.envs}
     f6 = fig6_fit(per_task) if results else None
     out_dir = Path(out_dir)
@@ -772,16 +789,20 @@ def _runs(n: int) -> str:
 
 
 def write_campaign_report(
-    campaign_dir: Path, out_dir: Path | None, command: str, depth: int | None = None
+    campaign_dir: Path,
+    out_dir: Path | None,
+    command: str,
+    depth: int | None = None,
+    min_runs: int = MIN_RUNS_AT_K,
 ) -> tuple[str, list[Path], list[DepthResult]]:
     """:func:`write_shaping_report` of a campaign directory's done runs (default out:
     CAMPAIGN_DIR/report)."""
     out = Path(out_dir) if out_dir is not None else Path(campaign_dir) / "report"
-    return write_shaping_report(load_campaign(campaign_dir), out, command, depth)
+    return write_shaping_report(load_campaign(campaign_dir), out, command, depth, min_runs)
 
 
 def write_runs_report(
-    run_dirs: list[Path], out_dir: Path, command: str
+    run_dirs: list[Path], out_dir: Path, command: str, min_runs: int = MIN_RUNS_AT_K
 ) -> tuple[str, list[Path], list[DepthResult]]:
     """:func:`write_shaping_report` of finished robot run directories."""
-    return write_shaping_report(load_run_dirs(run_dirs), Path(out_dir), command)
+    return write_shaping_report(load_run_dirs(run_dirs), Path(out_dir), command, None, min_runs)
