@@ -57,6 +57,7 @@ from evo_iupg.common.core.jobs import STOPPING_NAMES
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
 from evo_iupg.master.analysis.costs import write_cost_table
+from evo_iupg.master.analysis.formatting import counted
 from evo_iupg.master.embedded import child_command, free_loopback_port, stop_workers
 from evo_iupg.master.run import (
     RunSpec,
@@ -582,7 +583,8 @@ def run_campaign(
     todo = [i for i, r in enumerate(index.runs) if r["status"] != DONE]
     _say(
         show_progress,
-        f"campaign {cid}: {total} runs in {out} ({total - len(todo)} done, {len(todo)} to run)",
+        f"campaign {cid}: {counted(total, 'run')} in {out} ({total - len(todo)} done, "
+        f"{len(todo)} to run)",
     )
     runner: SerialRunner | ServiceRunner
     if serving is None:

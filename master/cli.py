@@ -21,6 +21,7 @@ from evo_iupg.common.core.errors import (
     debugging,
     one_line,
 )
+from evo_iupg.master.analysis.formatting import counted
 
 try:  # typer < 0.20 depends on click; later releases vendor it
     from click.exceptions import ClickException as _CliError
@@ -324,7 +325,7 @@ def campaign(
     for name, error in outcome.failed:
         print(f"evo: run {name} failed: {error}", file=sys.stderr)
     print(
-        f"{outcome.index_path}: {outcome.total} runs: {outcome.done} done, "
+        f"{outcome.index_path}: {counted(outcome.total, 'run')}: {outcome.done} done, "
         f"{len(outcome.failed)} failed"
     )
     if outcome.failed:
@@ -448,7 +449,7 @@ def worker(
                 wall = time.perf_counter() - f.stats.started
                 print(
                     f"worker {f.worker_id}: campaign {campaign}: {f.stats.jobs} jobs in "
-                    f"{len(f.served)} runs ({', '.join(f.served) or 'none'}), busy "
+                    f"{counted(len(f.served), 'run')} ({', '.join(f.served) or 'none'}), busy "
                     f"{f.stats.busy_s:.3f} s ({wall:.1f} s up), dropped messages "
                     f"{f.stats.dropped_messages}",
                     flush=True,

@@ -30,7 +30,7 @@ from evo_iupg.master.analysis.costs import (
     run_cost_table,
     write_cost_table,
 )
-from evo_iupg.master.analysis.formatting import poly_text, sci
+from evo_iupg.master.analysis.formatting import counted, poly_text, sci
 from evo_iupg.master.analysis.generations import fig7_results, fig7_text, pair_runs, write_fig7
 from evo_iupg.master.analysis.shaping import (
     MIN_RUNS_AT_K,
@@ -1021,3 +1021,7 @@ def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], res.stderr
     assert "Traceback" not in res.stderr and not (root / "report").exists()
+
+
+def test_a_count_of_one_takes_the_singular():
+    assert [counted(n, "run") for n in (0, 1, 2)] == ["0 runs", "1 run", "2 runs"]

@@ -1,5 +1,6 @@
-"""Number formatting shared by the reports' text (Fig. 7, Table II, Fig. 6): scientific
-notation and fitted polynomials as the paper writes them."""
+"""Number formatting shared by the reports' text (Fig. 7, Table II, Fig. 6) and the
+commands' lines: scientific notation and fitted polynomials as the paper writes them, and
+counts of things."""
 
 from __future__ import annotations
 
@@ -12,6 +13,11 @@ def sci(value: float, digits: int = 3) -> str:
         return str(value)
     mantissa, exponent = f"{value:.{digits - 1}e}".split("e")
     return f"{mantissa}e{int(exponent):+d}"
+
+
+def counted(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``: a count and its noun (a regular plural)."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def poly_text(coefficients: tuple[float, ...], var: str = "x") -> str:

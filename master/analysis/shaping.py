@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.master.analysis.formatting import poly_text, sci
+from evo_iupg.master.analysis.formatting import counted, poly_text, sci
 from evo_iupg.master.analysis.generations import DepthResult, write_fig7_tables
 from evo_iupg.master.analysis.sources import (
     RunCosts,
@@ -417,7 +417,8 @@ def _reach_lines(r: TaskResult) -> list[str]:
     if len(c.k) < most:
         lines += [
             "",
-            f"the curves end at k = {len(c.k)}: fewer than {r.min_runs} runs conquered more",
+            f"the curves end at k = {len(c.k)}: fewer than {counted(r.min_runs, 'run')} "
+            "conquered more",
         ]
     return lines
 
@@ -626,7 +627,8 @@ def shaping_text(
         "# Cost of shaping per stopping variant (Bongard 2011, Table II, Fig. 5, Fig. 6)",
         "",
         f"made by: {command}",
-        f"source: {sources.description}: {sources.total} runs, {reported} done and reported",
+        f"source: {sources.description}: {counted(sources.total, 'run')}, {reported} done and "
+        "reported",
     ]
     if sources.left_out:
         lines.append(
@@ -678,7 +680,7 @@ def draw_fig5(r: TaskResult) -> Any:
             if c is None:
                 continue
             marker, colour = VARIANT_STYLE[v]
-            label = f"{v} ({LABELS[v]}), {len(c.runs)} runs"
+            label = f"{v} ({LABELS[v]}), {counted(len(c.runs), 'run')}"
             if c.quadratic is not None:
                 label += f"; a2 {c.call}"
             ax.plot(c.k, c.mean, marker, ms=5, mfc="none", color=colour, label=label)
@@ -764,15 +766,16 @@ def write_shaping_report(
                 [(r.name, r.table) for r in crowding], out_dir, command, depth
             )
             written += paths
-            notes.append(f"{tasks}: {_runs(len(crowding))}, Fig. 7 in fig7.txt")
+            notes.append(f"{tasks}: {counted(len(crowding), 'run')}, Fig. 7 in fig7.txt")
         except BadInput as exc:
             if depth is not None:
                 raise
-            notes.append(f"{tasks}: {_runs(len(crowding))} left out of Fig. 7 ({exc})")
+            notes.append(f"{tasks}: {counted(len(crowding), 'run')} left out of Fig. 7 ({exc})")
     elif depth is not None:
         raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
     elif crowding:  # crowding tasks other than symreg: Fig. 7 is per target depth
-        notes.append(f"{tasks}: {_runs(len(crowding))}, not in Fig. 7 (per symreg target depth)")
+        runs = counted(len(crowding), "run")
+        notes.append(f"{tasks}: {runs}, not in Fig. 7 (per symreg target depth)")
     for r in results:
         if r.curves:  # a task whose runs conquered nothing has no Fig. 5
             written += _save(draw_fig5(r), out_dir, f"fig5-{r.slug}")
@@ -782,10 +785,6 @@ def write_shaping_report(
     (out_dir / REPORT_FILE).write_text(text, encoding="utf-8")
     written.append(out_dir / REPORT_FILE)
     return text, written, fig7
-
-
-def _runs(n: int) -> str:
-    return f"{n} run" if n == 1 else f"{n} runs"
 
 
 def write_campaign_report(
