@@ -647,7 +647,8 @@ def check(
     ] = 2,
     seed: Annotated[int, typer.Option(min=0, help="seed of the random genomes")] = 0,
 ) -> None:
-    """Check a task keeps the contract early stopping relies on (H <= hmax, determinism)."""
+    """Check a task keeps the contract early stopping relies on (H <= hmax, determinism), at
+    --preset (default tiny, quick: give the preset you run to check its steps and sizes)."""
     from evo_iupg.common.core.task_check import check_task
     from evo_iupg.master.run import build, resolve_spec
 
@@ -663,7 +664,10 @@ def check(
         print(f"{task}: {problem}")
     if problems:
         raise typer.Exit(1)
-    print(f"{task}: contract holds (hmax bounds, determinism, steps, genome encoding)")
+    print(
+        f"{task}: contract holds at preset {spec.preset} (hmax bounds, determinism, steps, "
+        "genome encoding)"
+    )
 
 
 def _plain(message: str) -> str:

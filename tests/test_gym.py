@@ -137,7 +137,7 @@ def test_upper_fill_after_reaching_the_goal(monkeypatch):
 def test_check_passes_the_contract_and_gymnasium_checker_and_shows_its_warnings():
     res = evo("check", "gym", *CARTPOLE)
     assert res.returncode == 0, res.stderr
-    assert "contract holds" in res.stdout
+    assert "contract holds at preset tiny" in res.stdout
     # gymnasium's advice is shown, plain, and does not fail the check
     assert "gym: warning: A Box observation space minimum value is -infinity" in res.stdout
 
