@@ -6,6 +6,7 @@ Bad input: one line on stderr, exit code 2; no traceback.
 from __future__ import annotations
 
 import re
+import shutil
 import signal
 import sys
 import warnings
@@ -632,7 +633,8 @@ def config_(
     from evo_iupg.common.core.task import load_task_class
 
     cls = load_task_class(task)
-    for line in describe_fields(cls.config_fields(), cls.presets, preset):
+    width = shutil.get_terminal_size((100, 24)).columns
+    for line in describe_fields(cls.config_fields(), cls.presets, preset, width):
         print(line)
 
 

@@ -252,3 +252,30 @@ def test_check_reads_a_config_file_as_run_does(tmp_path):
     config.write_text("nosuchkey = 1\n")
     res = evo("check", "quadruped", "--config", str(config), cwd=tmp_path, timeout=60)
     assert res.returncode == 2 and "'nosuchkey'" in res.stderr, res.stderr
+
+
+def test_evo_config_keeps_its_columns_within_the_terminal(monkeypatch):
+    """Help wraps under its own column; a value too long for its column (a list) gets a line
+    of its own; 2**63 - 1 no longer pushes the type column out."""
+    from evo_iupg.common.core.config import describe_fields
+    from evo_iupg.common.core.task import load_task_class
+
+    cls = load_task_class("arm")
+    lines = describe_fields(cls.config_fields(), cls.presets, "medium", width=100)
+    alone = [line for line in lines if line.startswith("thresholds ")]
+    assert alone == ["thresholds                 [0.85, 0.85, 0.85]"], alone
+    assert all(len(line) <= 100 for line in lines if line not in alone)
+    keys = [line.split()[0] for line in lines if line[:1] != " "]
+    assert sorted(set(keys)) == sorted(cls.config_fields())
+    (seed,) = [line for line in lines if line.startswith("seed ")]
+    assert "int [0, 9.22e+18]" in seed
+    # the help column starts at the same place on every line that has one
+    starts = {line.index(text) for text in ("G, A, L success", "which of G, A, L", "per-gene")
+              for line in lines if text in line}  # fmt: skip
+    assert len(starts) == 1, starts
+    monkeypatch.setenv("COLUMNS", "120")  # the terminal's width
+    res = evo("config", "arm", "--preset", "medium")
+    assert res.returncode == 0, res.stderr
+    printed = res.stdout.splitlines()
+    assert printed == describe_fields(cls.config_fields(), cls.presets, "medium", width=120)
+    assert printed != lines

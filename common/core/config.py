@@ -10,6 +10,7 @@ from __future__ import annotations
 import difflib
 import json
 import math
+import textwrap
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -144,6 +145,8 @@ def one_of(*choices: str) -> Callable[[Any], str | None]:
     return check
 
 
+VALUE_COLUMN = 16  # evo config: values longer than this get a line of their own
+
 # Keys every task understands. Budgets of 0 mean "no limit".
 COMMON_FIELDS: dict[str, Field] = {
     "seed": Field(int, 0, 0, 2**63 - 1, "run seed"),
@@ -255,22 +258,45 @@ def resolve(
 
 
 def describe_fields(
-    fields: Mapping[str, Field], presets: Mapping[str, Mapping[str, Any]], preset: str | None
+    fields: Mapping[str, Field],
+    presets: Mapping[str, Mapping[str, Any]],
+    preset: str | None,
+    width: int = 100,
 ) -> list[str]:
-    """One line per key: name, value (the preset's where it sets one), range, help."""
+    """Key, value (the preset's where it sets one), type and range, help: in columns, the
+    help wrapped to ``width`` characters under its own column."""
     if preset is not None and preset not in presets:
         raise BadInput(f"unknown preset '{preset}' (choose from {', '.join(presets)})")
     chosen = presets[preset] if preset is not None else {}
-    width = max(len(k) for k in fields)
-    lines = []
+    rows = []
     for key in sorted(fields):
         f = fields[key]
-        value = chosen.get(key, f.default)
         kind = f.kind if isinstance(f.kind, str) else f.kind.__name__
-        bounds = ""
         if f.lo is not None or f.hi is not None:
-            lo = "" if f.lo is None else (str(f.lo) if f.kind is int else f"{f.lo:g}")
-            hi = "" if f.hi is None else (str(f.hi) if f.kind is int else f"{f.hi:g}")
-            bounds = f" [{lo}, {hi}]"
-        lines.append(f"{key:<{width}}  {value!s:<12} {kind}{bounds}  {f.help}")
+            kind += f" [{_bound(f.lo, f.kind)}, {_bound(f.hi, f.kind)}]"
+        rows.append((key, str(chosen.get(key, f.default)), kind, f.help))
+    key_w = max(len(r[0]) for r in rows)
+    # a long value (a list) gets a line of its own rather than pushing its row's columns out
+    value_w = min(VALUE_COLUMN, max(len(r[1]) for r in rows))
+    kind_w = max(len(r[2]) for r in rows)
+    indent = key_w + value_w + kind_w + 6
+    help_w = max(30, width - indent)
+    lines = []
+    for key, value, kind, help_ in rows:
+        wrapped = textwrap.wrap(help_, help_w) or [""]
+        if len(value) > value_w:
+            lines.append(f"{key:<{key_w}}  {value}")
+            key, value = "", ""
+        lines.append(f"{key:<{key_w}}  {value:<{value_w}}  {kind:<{kind_w}}  {wrapped[0]}".rstrip())
+        lines += [" " * indent + more for more in wrapped[1:]]
     return lines
+
+
+def _bound(x: float | None, kind: type | str) -> str:
+    """A range's end as ``evo config`` shows it: exact for ints up to 10 million (2**63 - 1
+    would push the columns out), else to three digits."""
+    if x is None:
+        return ""
+    if kind is int and abs(x) < 10_000_000:
+        return str(int(x))
+    return f"{x:.3g}"
