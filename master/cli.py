@@ -543,6 +543,14 @@ def report(
             "k is over the runs that got there; default 2)"
         ),
     ] = None,
+    successful_only: Annotated[
+        bool,
+        typer.Option(
+            "--successful-only",
+            help="Table II and Fig. 5 over the runs that conquered every environment only, as "
+            "the paper averages (every k then over the same runs)",
+        ),
+    ] = False,
 ) -> None:
     """Figures (PNG, SVG) and a text summary of each run; with several robot runs, or a
     campaign directory (campaign.json), the cost of shaping per task and stopping variant
@@ -556,6 +564,7 @@ def report(
     from evo_iupg.master.analysis.generations import write_fig7
     from evo_iupg.master.analysis.shaping import (
         MIN_RUNS_AT_K,
+        CurveRuns,
         write_campaign_report,
         write_runs_report,
     )
@@ -569,16 +578,17 @@ def report(
         ["evo", "report", *map(str, run_dirs)]
         + (["--depth", str(depth)] if depth is not None else [])
         + (["--min-runs", str(min_runs)] if min_runs is not None else [])
+        + (["--successful-only"] if successful_only else [])
         + (["--out", str(out)] if out is not None else [])
     )
-    min_runs = MIN_RUNS_AT_K if min_runs is None else min_runs
+    curve_runs = CurveRuns(MIN_RUNS_AT_K if min_runs is None else min_runs, successful_only)
     campaigns = [p for p in run_dirs if is_campaign_dir(p)]
     fig7_results = []
     if campaigns:
         if len(run_dirs) > 1:
             raise BadInput(f"{campaigns[0]}: a campaign directory is reported on its own")
         text, paths, fig7_results = write_campaign_report(
-            campaigns[0], out, command, depth, min_runs
+            campaigns[0], out, command, depth, curve_runs
         )
         print(text, end="")
         for path in paths:
@@ -607,7 +617,7 @@ def report(
         if do_fig7:
             text, paths, fig7_results = write_fig7(run_dirs, out or Path("report"), command, depth)
         elif len(run_dirs) > 1:
-            text, paths, _ = write_runs_report(run_dirs, out or Path("report"), command, min_runs)
+            text, paths, _ = write_runs_report(run_dirs, out or Path("report"), command, curve_runs)
         else:
             return
         print(text, end="")

@@ -34,6 +34,7 @@ from evo_iupg.master.analysis.formatting import counted, poly_text, sci
 from evo_iupg.master.analysis.generations import fig7_results, fig7_text, pair_runs, write_fig7
 from evo_iupg.master.analysis.shaping import (
     MIN_RUNS_AT_K,
+    CurveRuns,
     curve_matrix,
     fig6_fit,
     group_tasks,
@@ -236,9 +237,9 @@ def test_a_larger_min_runs_ends_the_curves_where_fewer_runs_got_that_far():
     assert list(shaping_curve("ws1bs1", "steps", names, rows, min_runs=9).k) == [1.0, 2.0, 3.0]
     # a task's result carries it to its curves and its text
     (group,) = group_tasks(synthetic_task({v: "linear" for v in VARIANTS}, n=4))
-    cut = task_result(group, min_runs=4)
+    cut = task_result(group, curve_runs=CurveRuns(min_runs=4))
     c = cut.curves[("ws1bs1", "steps")]
-    assert cut.min_runs == 4 and c.reached.min() == 4
+    assert cut.curve_runs.min_runs == 4 and c.reached.min() == 4
     assert len(c.k) < len(task_result(group).curves[("ws1bs1", "steps")].k)
 
 
@@ -1025,3 +1026,28 @@ def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
 
 def test_a_count_of_one_takes_the_singular():
     assert [counted(n, "run") for n in (0, 1, 2)] == ["0 runs", "1 run", "2 runs"]
+
+
+def test_successful_only_averages_the_runs_that_conquered_every_environment():
+    """The paper's mean is over its successful runs: every k then over the same runs. Two
+    runs conquer all 12, two stall early and dear; the default mean at k = 2 holds all four."""
+
+    def run(seed, per_k, n):
+        steps = [per_k * k for k in range(1, n + 1)]
+        return RunCosts(f"s{seed}", shaping_table(seed, {v: steps for v in VARIANTS}))
+
+    runs = [run(1, 100.0, 12), run(2, 120.0, 12), run(3, 900.0, 2), run(4, 800.0, 3)]
+    (group,) = group_tasks(runs)
+    every = task_result(group).curves[("ws1bs1", "steps")]
+    assert list(every.reached[:3]) == [4, 4, 3]
+    paper = task_result(group, curve_runs=CurveRuns(successful_only=True))
+    c = paper.curves[("ws1bs1", "steps")]
+    assert c.runs == ("s1", "s2") and len(c.k) == 12 and set(c.reached) == {2}
+    assert np.allclose(c.mean, 110.0 * c.k)
+    assert "only the 2 successful runs of 4" in " ".join(paper.notes)
+    # no run succeeded: no curves, said so, and the text is still written
+    (stuck,) = group_tasks(runs[2:])
+    none = task_result(stuck, curve_runs=CurveRuns(successful_only=True))
+    assert not none.curves
+    text = shaping_text(Sources("test", runs[2:], {}, 2), [none], None, "evo report x")
+    assert "none of the runs they average conquered anything" in text

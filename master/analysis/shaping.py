@@ -235,6 +235,17 @@ def shaping_curve(
 
 
 @dataclass(frozen=True)
+class CurveRuns:
+    """Which runs Table II and Fig. 5 average, and how far their curves go."""
+
+    #: the curves end at the last k this many runs conquered
+    min_runs: int = MIN_RUNS_AT_K
+    #: only the runs that conquered every environment, as the paper averages: then every k
+    #: is over the same runs (by default the mean at k is over the runs that conquered k)
+    successful_only: bool = False
+
+
+@dataclass(frozen=True)
 class TaskResult:
     label: str
     slug: str
@@ -243,7 +254,7 @@ class TaskResult:
     curves: dict[tuple[str, str], ShapingCurve]  # (variant, metric)
     notes: list[str]
     envs: dict[int, tuple[float, int]]  # Fig. 6: size -> (mean envs per genome, runs)
-    min_runs: int = MIN_RUNS_AT_K  # the curves end at the last k this many runs conquered
+    curve_runs: CurveRuns = CurveRuns()
 
     @property
     def succeeded(self) -> int:
@@ -278,25 +289,34 @@ def _slug(label: str) -> str:
 
 
 def task_result(
-    group: TaskRuns, slug: str | None = None, min_runs: int = MIN_RUNS_AT_K
+    group: TaskRuns, slug: str | None = None, curve_runs: CurveRuns = CurveRuns()
 ) -> TaskResult:
     """Table II and Fig. 5 of one task: steps of all four variants over one run per seed,
-    CPU seconds of each variant over the runs that ran it; each curve up to the last k that
-    ``min_runs`` of its runs conquered."""
+    CPU seconds of each variant over the runs that ran it; each curve over the runs and up
+    to the k that ``curve_runs`` says."""
     seed_runs = one_run_per_seed(group.runs)
+    pooled, all_runs = seed_runs, group.runs
+    if curve_runs.successful_only:
+        pooled = [r for r in seed_runs if r.table["success"]]
+        all_runs = [r for r in group.runs if r.table["success"]]
     curves: dict[tuple[str, str], ShapingCurve] = {}
     for v in VARIANTS:
-        names = [r.name for r in seed_runs]
-        rows = [r.table["conquered"]["steps"][v] for r in seed_runs]
-        c = shaping_curve(v, "steps", names, rows, min_runs)
+        names = [r.name for r in pooled]
+        rows = [r.table["conquered"]["steps"][v] for r in pooled]
+        c = shaping_curve(v, "steps", names, rows, curve_runs.min_runs)
         if c is not None:
             curves[(v, "steps")] = c
-        ran = [r for r in group.runs if r.table["variant"] == v]
+        ran = [r for r in all_runs if r.table["variant"] == v]
         rows = [r.table["conquered"]["cpu_s"] for r in ran]
-        c = shaping_curve(v, "cpu_s", [r.name for r in ran], rows, min_runs)
+        c = shaping_curve(v, "cpu_s", [r.name for r in ran], rows, curve_runs.min_runs)
         if c is not None:
             curves[(v, "cpu_s")] = c
     notes = list(group.notes)
+    if curve_runs.successful_only:
+        notes.append(
+            f"Table II and Fig. 5: only the {counted(len(pooled), 'successful run')} of "
+            f"{len(seed_runs)} (every environment conquered), as the paper averages"
+        )
     if len(seed_runs) < len(group.runs):
         notes.append(
             f"steps and Fig. 6: one run per seed ({len(seed_runs)} of {len(group.runs)} runs; "
@@ -311,7 +331,7 @@ def task_result(
         curves,
         notes,
         task_envs(seed_runs),
-        min_runs,
+        curve_runs,
     )
 
 
@@ -405,7 +425,7 @@ def _reach_lines(r: TaskResult) -> list[str]:
     most = max(reach, default=0)
     if most == 0:
         return ["no run conquered an environment"]
-    c = r.curves[("ws0bs0", "steps")]
+    c = r.curves.get(("ws0bs0", "steps"))
     ks = [str(k) for k in range(1, most + 1)]
     lines = [
         "| k | " + " | ".join(ks) + " |",
@@ -414,11 +434,13 @@ def _reach_lines(r: TaskResult) -> list[str]:
         + " | ".join(str(sum(n >= k for n in reach)) for k in range(1, most + 1))
         + " |",
     ]
-    if len(c.k) < most:
+    if c is None:
+        lines += ["", "no Table II or Fig. 5: none of the runs they average conquered anything"]
+    elif len(c.k) < most:
         lines += [
             "",
-            f"the curves end at k = {len(c.k)}: fewer than {counted(r.min_runs, 'run')} "
-            "conquered more",
+            f"the curves end at k = {len(c.k)}: fewer than "
+            f"{counted(r.curve_runs.min_runs, 'run')} conquered more",
         ]
     return lines
 
@@ -736,11 +758,11 @@ def write_shaping_report(
     out_dir: Path,
     command: str,
     depth: int | None = None,
-    min_runs: int = MIN_RUNS_AT_K,
+    curve_runs: CurveRuns = CurveRuns(),
 ) -> tuple[str, list[Path], list[DepthResult]]:
     """report.md, fig5-<task>.png/.svg per task and fig6.png/.svg for the Pareto-GA runs of
-    ``sources`` (curves up to the last k that ``min_runs`` runs conquered); Fig. 7 (fig7.*)
-    for its symreg runs. Returns the text, the paths written and Fig. 7's per-depth results
+    ``sources`` (curves over the runs ``curve_runs`` says); Fig. 7 (fig7.*) for its symreg
+    runs. Returns the text, the paths written and Fig. 7's per-depth results
     (check their ``mismatches``)."""
     from evo_iupg.master.report import _save
 
@@ -751,7 +773,7 @@ def write_shaping_report(
     for g in groups:
         slug = _slug(g.label)
         slugs.append(slug if slug not in slugs else f"{slug}-{len(slugs) + 1}")
-    results = [task_result(g, s, min_runs) for g, s in zip(groups, slugs, strict=True)]
+    results = [task_result(g, s, curve_runs) for g, s in zip(groups, slugs, strict=True)]
     per_task = {r.label: {n: v for n, (v, _) in r.envs.items()} for r in results if r.envs}
     f6 = fig6_fit(per_task) if results else None
     out_dir = Path(out_dir)
@@ -792,16 +814,16 @@ def write_campaign_report(
     out_dir: Path | None,
     command: str,
     depth: int | None = None,
-    min_runs: int = MIN_RUNS_AT_K,
+    curve_runs: CurveRuns = CurveRuns(),
 ) -> tuple[str, list[Path], list[DepthResult]]:
     """:func:`write_shaping_report` of a campaign directory's done runs (default out:
     CAMPAIGN_DIR/report)."""
     out = Path(out_dir) if out_dir is not None else Path(campaign_dir) / "report"
-    return write_shaping_report(load_campaign(campaign_dir), out, command, depth, min_runs)
+    return write_shaping_report(load_campaign(campaign_dir), out, command, depth, curve_runs)
 
 
 def write_runs_report(
-    run_dirs: list[Path], out_dir: Path, command: str, min_runs: int = MIN_RUNS_AT_K
+    run_dirs: list[Path], out_dir: Path, command: str, curve_runs: CurveRuns = CurveRuns()
 ) -> tuple[str, list[Path], list[DepthResult]]:
     """:func:`write_shaping_report` of finished robot run directories."""
-    return write_shaping_report(load_run_dirs(run_dirs), Path(out_dir), command, None, min_runs)
+    return write_shaping_report(load_run_dirs(run_dirs), Path(out_dir), command, None, curve_runs)
