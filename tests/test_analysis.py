@@ -957,12 +957,21 @@ def test_several_run_dirs_get_the_same_tables_and_per_run_reports(robot_runs, tm
     running = tmp_path / "bare" / "running"
     running.mkdir()
     shutil.copy(dirs[0] / "config.json", running / "config.json")
-    res2 = evo("report", *map(str, [*bare, running]), "--out", str(tmp_path / "out2"), timeout=300)
+    # and one paused: its summary so far says interrupted (--resume continues it)
+    paused = tmp_path / "bare" / "paused"
+    paused.mkdir()
+    shutil.copy(dirs[0] / "config.json", paused / "config.json")
+    so_far = json.loads((dirs[0] / "summary.json").read_text())
+    (paused / "summary.json").write_text(json.dumps({**so_far, "stop_reason": "interrupted"}))
+    res2 = evo(
+        "report", *map(str, [*bare, running, paused]), "--out", str(tmp_path / "out2"),
+        timeout=300,
+    )  # fmt: skip
     assert res2.returncode == 0, res2.stderr
     assert f"{bare[0]}: no events.jsonl, no figures of its own" in res2.stdout
     text2 = (tmp_path / "out2" / "report.md").read_text(encoding="utf-8")
-    assert "source: 5 run directories: 5 runs, 4 done and reported" in text2
-    assert "left out: 1 run not done yet (unfinished 1)" in text2
+    assert "source: 6 run directories: 6 runs, 4 done and reported" in text2
+    assert "left out: 2 runs not done yet (unfinished 2)" in text2
     kept = [line for line in body(text2) if not line.startswith(("source:", "left out:"))]
     assert [line for line in body(text) if not line.startswith("source:")] == kept
 

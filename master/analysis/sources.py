@@ -10,7 +10,7 @@ from typing import Any
 
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.analysis.costs import load_run_costs
-from evo_iupg.master.rundir import SUMMARY, read_json
+from evo_iupg.master.rundir import SUMMARY, finished_summary, read_json
 
 CAMPAIGN_FILE = "campaign.json"
 
@@ -79,20 +79,24 @@ def load_campaign(campaign_dir: Path) -> Sources:
 
 def load_run_dirs(run_dirs: list[Path]) -> Sources:
     """Finished run directories as the runs of one report (labelled by directory name); a
-    run directory without its summary yet (a run still going, or killed) is left out and
-    counted, as a campaign's runs that are not done are."""
+    run directory that has not ended for good (still going, killed, or interrupted or failed
+    with its summary so far: ``--resume`` continues it) is left out and counted, as a
+    campaign's runs that are not done are."""
     names = [Path(d).name for d in run_dirs]
     if len(set(names)) < len(names):
         names = [str(d) for d in run_dirs]
     runs: list[RunCosts] = []
     left_out: Counter[str] = Counter()
     for name, run_dir in zip(names, map(Path, run_dirs), strict=True):
-        if run_dir.is_dir() and not (run_dir / SUMMARY).exists():
+        if run_dir.is_dir() and finished_summary(run_dir) is None:
             left_out["unfinished"] += 1
             continue
         runs.append(RunCosts(name, load_run_costs(run_dir)))
     if not runs:
-        raise BadInput(f"none of the {len(names)} run directories has finished (no {SUMMARY})")
+        raise BadInput(
+            f"none of the {len(names)} run directories holds a run that has ended (no "
+            f"{SUMMARY}, or one that says interrupted or failed)"
+        )
     return Sources(f"{len(names)} run directories", runs, dict(left_out), len(names))
 
 
