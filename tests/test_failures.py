@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -113,6 +114,10 @@ def test_a_genome_that_kills_every_worker_that_takes_it_ends_the_run(tmp_path):
                 capture_output=True, text=True, timeout=60, check=False, cwd=HERE,
             )  # fmt: skip
             codes.append(worker.returncode)
+            # a master that has just ended the run says "done" for a second more: a worker
+            # started after that would wait out its --max-idle-s for nobody
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                master.wait(timeout=1.5)
         _, err = master.communicate(timeout=60)
     finally:
         master.kill()
