@@ -380,7 +380,8 @@ class GymTask(Task):
         if np.isnan(r).any():  # a broken environment: no score would be its own
             raise BrokenEpisode(f"{self.env_id}: a step's reward is NaN")
         h = (r - self._lo) / (self._hi - self._lo)
-        if np.any(h > 1.0) or np.any(h < 0.0):
+        # per step: checked only until every objective's both sides have been said
+        if len(self._said_clipped) < 2 * h.size and (h.max() > 1.0 or h.min() < 0.0):
             self._say_clipped(r)
         return tuple(float(x) for x in np.clip(h, 0.0, 1.0))
 
