@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -28,6 +28,8 @@ from evo_iupg.common.core.accounting import variant_steps
 
 #: earlier children a pruner needs at a checkpoint before it acts
 MIN_HISTORY = 5
+#: the safe rule's row of a pruner table
+SAFE = "safe (ws1bs1)"
 
 
 @dataclass(frozen=True)
@@ -142,7 +144,7 @@ def _replay(
 def safe_rule(children: Sequence[Child]) -> PrunerOutcome:
     stopped = [c for c in children if c.safe_steps < c.full_steps]
     return PrunerOutcome(
-        "safe (ws1bs1)",
+        SAFE,
         len(children),
         len(stopped),
         sum(c.full_steps for c in children),
@@ -153,6 +155,39 @@ def safe_rule(children: Sequence[Child]) -> PrunerOutcome:
 
 def pruner_table(children: Sequence[Child]) -> list[PrunerOutcome]:
     return [safe_rule(children), median_pruner(children), halving_pruner(children)]
+
+
+def run_pruner_table(
+    events: Iterable[dict[str, Any]], stopping: Any, steps_per_env: int
+) -> list[PrunerOutcome] | None:
+    """The pruner table of a Pareto-GA run, or None: only a run without stopping simulated its
+    children in full, so only its traces say what a pruner would have seen."""
+    if stopping != "none" or steps_per_env <= 0:
+        return None
+    children = children_from_events(events, steps_per_env)
+    return pruner_table(children) if children else None
+
+
+def outcomes_to_json(rows: Sequence[PrunerOutcome]) -> list[dict[str, Any]]:
+    return [asdict(r) for r in rows]
+
+
+def outcomes_from_json(data: Any) -> list[PrunerOutcome]:
+    """The rows :func:`outcomes_to_json` wrote; ValueError naming what is wrong."""
+    names = [f.name for f in fields(PrunerOutcome)]
+    if not isinstance(data, list):
+        raise ValueError("not a list of rows")
+    rows = []
+    for row in data:
+        if not isinstance(row, dict) or sorted(row) != sorted(names):
+            raise ValueError(f"a row is not an object of {', '.join(names)}")
+        counts = [row[n] for n in names[1:]]
+        if not isinstance(row["name"], str) or not all(
+            isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts
+        ):
+            raise ValueError(f"row {row.get('name')!r}: a count is not a whole number >= 0")
+        rows.append(PrunerOutcome(**row))
+    return rows
 
 
 def format_pruner_table(rows: Sequence[PrunerOutcome]) -> list[str]:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.master.pruners import children_from_events, format_pruner_table, pruner_table
+from evo_iupg.master.pruners import format_pruner_table, run_pruner_table
 from evo_iupg.master.rundir import CONFIG, EVENTS, SUMMARY, read_json
 
 Event = dict[str, Any]
@@ -385,12 +385,12 @@ def summary_text(run: RunData) -> str:
             note = f" (as of evaluation {partial[-1].get('evaluations', '?')})"
     lines += _variant_lines(variants, steps, note)
     lines += order_lines(s.get("steps_by_order") or {}, int((variants or {}).get("ws0bs0", 0)))
-    if s.get("stopping") == "none" and is_pareto(run.events):
+    if is_pareto(run.events):
         t = int(run.spec.get("config", {}).get("steps_per_env", 0))
-        children = children_from_events(run.events, t) if t else []
-        if children:
+        pruners = run_pruner_table(run.events, s.get("stopping"), t)
+        if pruners:
             lines.append("unsafe pruners on this run's traces (steps saved against no stopping):")
-            lines += ["  " + row for row in format_pruner_table(pruner_table(children))]
+            lines += ["  " + row for row in format_pruner_table(pruners)]
     lines += _conquered_lines(conquered)
     lines.append(f"front_history_sha256: {s.get('front_history_sha256', 'not available')}")
     lines.append(f"malformed event lines skipped: {run.malformed_lines}")

@@ -20,6 +20,7 @@ from evo_iupg.master.analysis.costs import (
     COST_FILE,
     FRONT_KEYS,
     RUN_TOTAL_KEYS,
+    SAVEABLE_KEYS,
     SHAPING_KEYS,
     TABLE_KEYS,
     checked_shaping_table,
@@ -56,6 +57,7 @@ from evo_iupg.master.analysis.stats import (
     resampled_means,
     student_t_quantile,
 )
+from evo_iupg.master.report import load_run, summary_text
 from evo_iupg.master.run import build, resolve_spec
 
 # ------------------------------------------------- Table II / Fig. 5 / Fig. 6 (synthetic)
@@ -745,8 +747,19 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
     events = {}
     for key, d in robot_runs.items():
         table, summary = read(d / COST_FILE), read(d / "summary.json")
-        assert sorted(table) == sorted((*SHAPING_KEYS, *RUN_TOTAL_KEYS, *FRONT_KEYS))
+        assert sorted(table) == sorted(
+            (*SHAPING_KEYS, *RUN_TOTAL_KEYS, *FRONT_KEYS, *SAVEABLE_KEYS)
+        )
         assert all(table[k] == summary[k] for k in RUN_TOTAL_KEYS)
+        # what was saveable: only a run without stopping knows it
+        without = key[1] == "none"
+        assert (table["steps_by_order"] == summary["steps_by_order"]) is without
+        assert (table["pruners"] is None) is not without
+        if without:
+            assert table["steps_by_order"].keys() >= {"recency", "hindsight", "floor"}
+            assert [p["name"] for p in table["pruners"]] == ["safe (ws1bs1)", "median", "halving"]
+        else:
+            assert table["steps_by_order"] is None
         front = np.array([m["fitness"] for m in read(d / "best.json")])
         assert table["front_best"] == front.max(axis=0).tolist()
         names = ["left_shoulder", "right_shoulder", "midpoint"]
@@ -866,6 +879,52 @@ def test_the_campaign_report_from_cost_files_alone_equals_the_one_from_events(
     assert body(text) == body(text2)
     for name in ("fig5-quadruped.svg", "fig6.svg"):
         assert (compact_out / name).stat().st_size > 10_000
+
+
+def cells_of(row):
+    return [c.strip() for c in row.strip().strip("|").split("|")]
+
+
+def test_the_campaign_report_sets_each_run_without_stopping_against_what_was_saveable(
+    campaign_reports, robot_runs
+):
+    full, *_ = campaign_reports
+    text = (full / "report" / "report.md").read_text(encoding="utf-8")
+    block = text[text.index("Saved against saveable (2 runs without stopping") :]
+    block = block[: block.index("\npooled: ")]
+    rows = {cells_of(line)[0]: cells_of(line) for line in block.splitlines() if "| " in line}
+    pooled = rows.pop("**pooled**")
+    # the runs with stopping recorded no orders and no traces in full: they are not in it
+    assert sorted(n for n in rows if n.startswith("quadruped-")) == sorted(
+        f"quadruped-tiny-s{seed}-none" for seed in ROBOT_SEEDS
+    )
+    fulls, recency = [], []
+    for seed in ROBOT_SEEDS:
+        run_dir = robot_runs[(seed, "none")]
+        s = read(run_dir / "summary.json")
+        by_order, steps = s["steps_by_order"], s["steps_by_variant"]["ws0bs0"]
+        fulls.append(steps)
+        recency.append(by_order["recency"])
+        row = rows[f"quadruped-tiny-s{seed}-none"]
+        assert row[3] == sci(steps)
+        assert row[4] == f"{100 * (1 - by_order['recency'] / steps):.1f} %"
+        assert row[8:10] == [
+            f"{100 * (1 - by_order[k] / steps):.1f} %" for k in ("hindsight", "floor")
+        ]
+        assert row[10:12] == [
+            f"{by_order['recency'] / by_order[k]:.3f}" for k in ("hindsight", "floor")
+        ]
+        # the per-run report's pruner table, rule by rule
+        per_run = summary_text(load_run(run_dir)).splitlines()
+        pruners = [cells_of(line) for line in per_run if line.strip().startswith("| safe")]
+        pruners += [
+            cells_of(line) for line in per_run if line.strip().startswith(("| median", "| halving"))
+        ]
+        assert [p[0] for p in pruners] == ["safe (ws1bs1)", "median", "halving"]
+        assert row[12] == pruners[0][1]  # children
+        assert row[13:16] == [f"{p[3]} / {p[4]}" for p in pruners]
+    assert pooled[3] == sci(sum(fulls))
+    assert pooled[4] == f"{100 * (1 - sum(recency) / sum(fulls)):.1f} %"
 
 
 def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_reports):
@@ -996,8 +1055,12 @@ def test_a_campaign_of_symreg_and_robot_runs_gets_fig7_beside_table2(
 
 
 @pytest.mark.parametrize(
-    "case", ["not json", "no runs", "entry", "run dir missing", "none done", "foreign cost"]
-)
+    "case",
+    [
+        "not json", "no runs", "entry", "run dir missing", "none done", "foreign cost",
+        "bad pruners", "bad orders",
+    ],
+)  # fmt: skip
 def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
     root = make_campaign(tmp_path / "c", {(11, "none"): robot_runs[(11, "none")]})
     index = read(root / "campaign.json")
@@ -1017,6 +1080,14 @@ def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
     elif case == "foreign cost":
         shutil.copy(robot_runs[(3, "none")] / COST_FILE, run_dir / COST_FILE)
         (run_dir / "events.jsonl").unlink()
+    elif case in ("bad pruners", "bad orders"):
+        table = read(run_dir / COST_FILE)
+        if case == "bad pruners":
+            table["pruners"][1]["innocents_convicted"] = -1
+        else:
+            table["steps_by_order"]["floor"] = "many"
+        (run_dir / COST_FILE).write_text(json.dumps(table))
+        (run_dir / "events.jsonl").unlink()
     needle = {
         "not json": "campaign.json: unreadable (JSONDecodeError",
         "no runs": "campaign.json: not a campaign index (no runs list)",
@@ -1025,6 +1096,8 @@ def test_bad_campaigns_exit_2_with_one_line(robot_runs, tmp_path, case):
         "quadruped-tiny-s11-none is done in",
         "none done": "campaign.json: no run is done yet (pending 1, running 1)",
         "foreign cost": "cost.json: its front_history_sha256 is not summary.json's",
+        "bad pruners": "cost.json: pruners: row 'median': a count is not a whole number >= 0",
+        "bad orders": "cost.json: steps_by_order is not a number for each order",
     }[case]
     res = evo("report", str(root), timeout=120)
     assert res.returncode == 2, (res.stdout, res.stderr)

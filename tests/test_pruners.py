@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import json
+
+import pytest
 from evo_iupg.master.pruners import (
     Child,
     children_from_events,
     halving_pruner,
     median_pruner,
+    outcomes_from_json,
+    outcomes_to_json,
+    pruner_table,
+    run_pruner_table,
     safe_rule,
 )
 
@@ -67,3 +74,27 @@ def test_children_are_read_from_a_run_without_stopping():
     ]
     (c,) = children_from_events(events, steps_per_env=10)
     assert c.values == ((0.25,), (0.5,)) and c.safe_steps == 14 and c.full_steps == 20
+
+
+def test_a_pruner_table_goes_through_json_unchanged_and_a_bad_row_is_named():
+    history = [child([(0.6, 0.6), (0.6, 0.6)]) for _ in range(6)]
+    rows = pruner_table([*history, child([(0.1, 0.1), (0.9, 0.9)], joined=True)])
+    assert rows[1].stopped == 1  # the median pruner convicted the late bloomer
+    assert outcomes_from_json(json.loads(json.dumps(outcomes_to_json(rows)))) == rows
+    bad = outcomes_to_json(rows)
+    bad[2]["stopped"] = 1.5
+    with pytest.raises(ValueError, match="row 'halving': a count is not a whole number"):
+        outcomes_from_json(bad)
+    with pytest.raises(ValueError, match="not an object of name, children"):
+        outcomes_from_json([{"name": "median"}])
+
+
+def test_only_a_run_without_stopping_has_a_pruner_table():
+    events = [
+        {"type": "evaluation", "kind": "child", "epoch": 0, "envs": [0, 1],
+         "values": {"0": [0.5, 0.5], "1": [0.5, 0.5]}, "first_dominated": None,
+         "joined_front": True, "stopped_env": None},
+    ]  # fmt: skip
+    assert run_pruner_table(events, "none", 10) == pruner_table(children_from_events(events, 10))
+    assert run_pruner_table(events, "both", 10) is None
+    assert run_pruner_table([], "none", 10) is None

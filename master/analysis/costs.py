@@ -27,6 +27,7 @@ from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.jobs import STOPPING_NAMES, Stopping
 from evo_iupg.common.core.task import load_task_class
+from evo_iupg.master.pruners import outcomes_from_json, outcomes_to_json, run_pruner_table
 from evo_iupg.master.rundir import BEST, CONFIG, EVENTS, SUMMARY, atomic_write_json, read_json
 
 COST_FILE = "cost.json"
@@ -76,6 +77,10 @@ ENVS_KEYS = ("training_set_size", "genomes", "envs_started", "envs_by_variant")
 #: report then leaves those cells empty)
 RUN_TOTAL_KEYS = ("steps_by_variant", "envs_by_variant")
 FRONT_KEYS = ("objective_names", "front_best")
+#: what a run without stopping says of what was saveable (None in other runs, and absent from
+#: tables written before these keys existed): the steps ws1bs1 would have simulated under each
+#: environment order, hindsight and the floor; and the unsafe pruners replayed on its traces
+SAVEABLE_KEYS = ("steps_by_order", "pruners")
 
 
 def _objective_names(spec: dict[str, Any]) -> list[str] | None:
@@ -291,8 +296,18 @@ def shaping_cost_table(run_dir: Path) -> dict[str, Any]:
             "steps": steps,
         },
         "envs_per_genome": envs_per_genome(run.events),
+        "steps_by_order": s.get("steps_by_order") or None,
+        "pruners": _pruners(run.events, stopping, config),
     }
     return checked_shaping_table(table, str(run.run_dir))
+
+
+def _pruners(events: list[dict[str, Any]], stopping: Any, config: dict[str, Any]) -> Any:
+    steps_per_env = config.get("steps_per_env")
+    if not isinstance(steps_per_env, int):
+        return None
+    rows = run_pruner_table(events, stopping, steps_per_env)
+    return outcomes_to_json(rows) if rows else None
 
 
 def _variant_of(stopping: Any, where: str) -> str:
@@ -332,6 +347,16 @@ def checked_shaping_table(table: Any, where: str) -> dict[str, Any]:
             isinstance(totals, dict) and _numbers([totals.get(v) for v in VARIANTS], 4)
         ):
             raise BadInput(f"{where}: {key} is not a number for each of {', '.join(VARIANTS)}")
+    by_order = table.get("steps_by_order")
+    if by_order is not None and not (
+        isinstance(by_order, dict) and by_order and _numbers(list(by_order.values()), len(by_order))
+    ):
+        raise BadInput(f"{where}: steps_by_order is not a number for each order")
+    if table.get("pruners") is not None:
+        try:
+            outcomes_from_json(table["pruners"])
+        except ValueError as exc:
+            raise BadInput(f"{where}: pruners: {exc}") from None
     best, names = table.get("front_best"), table.get("objective_names")
     if best is not None and not _numbers(best, len(best)):
         raise BadInput(f"{where}: front_best is not a list of numbers")

@@ -33,6 +33,7 @@ from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.analysis.formatting import counted, poly_text, sci
 from evo_iupg.master.analysis.generations import DepthResult, write_fig7_tables
+from evo_iupg.master.analysis.saveable import saveable_lines
 from evo_iupg.master.analysis.sources import (
     RunCosts,
     Sources,
@@ -533,7 +534,11 @@ def task_text(r: TaskResult) -> list[str]:
         f"({100.0 * ok / n:.0f} %)",
     ]
     lines += [f"note: {note}" for note in r.notes]
-    lines += ["", *run_lines(r), "", *_reach_lines(r)]
+    lines += ["", *run_lines(r)]
+    saveable = saveable_lines(r.runs)
+    if saveable:
+        lines += ["", *saveable]
+    lines += ["", *_reach_lines(r)]
     if ("ws0bs0", "steps") not in r.curves:
         return lines
     lines += [
