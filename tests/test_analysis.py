@@ -881,6 +881,26 @@ def test_the_campaign_report_from_cost_files_alone_equals_the_one_from_events(
         assert (compact_out / name).stat().st_size > 10_000
 
 
+def test_a_cost_file_from_before_the_saveable_keys_is_rebuilt_where_the_events_are_kept(
+    robot_runs, tmp_path
+):
+    src = robot_runs[(11, "none")]
+    run_dir = tmp_path / "run"
+    shutil.copytree(src, run_dir)
+    old = read(run_dir / COST_FILE)
+    for key in SAVEABLE_KEYS:
+        del old[key]
+    (run_dir / COST_FILE).write_text(json.dumps(old))
+    compact = tmp_path / "compact"
+    compact.mkdir()
+    for name in ("summary.json", COST_FILE):
+        shutil.copy(run_dir / name, compact / name)
+    # without its events the old file is all there is: it is used as it stands
+    assert load_run_costs(compact) == old
+    # with them it is made again, and written
+    assert load_run_costs(run_dir) == read(src / COST_FILE) == read(run_dir / COST_FILE)
+
+
 def cells_of(row):
     return [c.strip() for c in row.strip().strip("|").split("|")]
 

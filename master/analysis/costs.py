@@ -423,8 +423,10 @@ def checked_cost_file(data: Any, where: str) -> dict[str, Any]:
 
 def load_run_costs(run_dir: Path, cache: bool = True) -> dict[str, Any]:
     """The cost table of a finished run directory: its cost.json when that belongs to its
-    summary.json (same front_history_sha256), else rebuilt from events.jsonl (and, with
-    ``cache``, written as cost.json if the directory is writable). BadInput when neither."""
+    summary.json (same front_history_sha256) and is whole, else rebuilt from events.jsonl (and,
+    with ``cache``, written as cost.json if the directory is writable). BadInput when neither.
+    A Pareto-GA table written before SAVEABLE_KEYS existed is whole enough without its events
+    (the report leaves those cells out) and is rebuilt where they are kept."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise BadInput(f"{run_dir}: run directory does not exist")
@@ -435,7 +437,10 @@ def load_run_costs(run_dir: Path, cache: bool = True) -> dict[str, Any]:
     has_events = (run_dir / EVENTS).is_file()
     if path.is_file():
         table = checked_cost_file(read_json(path), str(path))
-        if table["front_history_sha256"] == summary.get("front_history_sha256"):
+        outdated = table.get("kind") == "shaping" and not set(SAVEABLE_KEYS) <= table.keys()
+        if table["front_history_sha256"] == summary.get("front_history_sha256") and not (
+            outdated and has_events
+        ):
             return table
         if not has_events:
             raise BadInput(
