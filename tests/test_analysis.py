@@ -990,6 +990,7 @@ def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_rep
 def test_the_campaign_report_has_one_row_per_run_with_its_whole_run_savings(campaign_reports):
     full, *_ = campaign_reports
     text = (full / "report" / "report.md").read_text(encoding="utf-8")
+    text = text[: text.index("Saved against saveable")]  # the runs' rows come before it
     rows = {
         row.split(" | ")[0][2:]: [c.strip() for c in row.strip("|").split("|")]
         for row in text.splitlines()
