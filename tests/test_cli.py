@@ -206,14 +206,17 @@ def test_a_worker_no_master_answers_for_says_so_and_a_stopped_one_says_what_it_d
         assert "no master answered for run 'typo' within --max-idle-s 1 s" in line, line
         assert res.stdout.startswith("worker ") and ": 0 jobs" in res.stdout
         # SIGTERM (docker stop, systemd) ends a worker as Ctrl-C does, with its last line
+        # (once it asks for its run: a worker stopped while it starts has done nothing to say)
+        asked = []
+        asks = site.declare_queryable("evo/typo/config", lambda query: asked.append(1))
         proc = subprocess.Popen(worker, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            tokens = lambda: list(site.liveliness().get("evo/typo/workers/*", timeout=1.0))  # noqa: E731
-            wait_for(lambda: any(r.ok is not None for r in tokens()), 30, "the worker's token")
+            wait_for(lambda: bool(asked), 30, "the worker's request for its run")
             proc.terminate()
             out, err = proc.communicate(timeout=30)
         finally:
             proc.kill()
+            asks.undeclare()
     assert proc.returncode == 143, err
     assert err.strip() == "evo-worker: interrupted", err  # it keeps no checkpoint or summary
     assert out.startswith("worker ") and ": 0 jobs" in out, out

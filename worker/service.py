@@ -164,14 +164,18 @@ class Worker:
         #: "max_jobs", or "left" (its ``leave`` callback said the run is no longer served)
         self.ended = ""
         self.stats = WorkerStats(started=time.perf_counter())
-        try:
+        token = None
+        try:  # a refused id, or Ctrl-C or SIGTERM while it starts, leaves nothing declared
             self._claim_id(keys.worker(self.worker_id))
+            token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
+            self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
         except BaseException:
             if self._owns_session:
                 self.session.close()
+            elif token is not None:
+                token.undeclare()
             raise
-        self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
-        self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
+        self._token = token
         self._task: Task | None = None
         self._spec: dict[str, Any] | None = None
 
