@@ -758,8 +758,13 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
         if without:
             assert table["steps_by_order"].keys() >= {"recency", "hindsight", "floor"}
             assert [p["name"] for p in table["pruners"]] == ["safe (ws1bs1)", "median", "halving"]
+            assert table["conquered"]["steps_by_order"] == {
+                o: [c["steps_by_order"][o] for c in summary["conquered"]]
+                for o in table["steps_by_order"]
+            }
         else:
             assert table["steps_by_order"] is None
+            assert "steps_by_order" not in table["conquered"]
         front = np.array([m["fitness"] for m in read(d / "best.json")])
         assert table["front_best"] == front.max(axis=0).tolist()
         names = ["left_shoulder", "right_shoulder", "midpoint"]
@@ -881,15 +886,19 @@ def test_the_campaign_report_from_cost_files_alone_equals_the_one_from_events(
         assert (compact_out / name).stat().st_size > 10_000
 
 
+@pytest.mark.parametrize("lacks", ["saveable keys", "orders per conquest"])
 def test_a_cost_file_from_before_the_saveable_keys_is_rebuilt_where_the_events_are_kept(
-    robot_runs, tmp_path
+    robot_runs, tmp_path, lacks
 ):
     src = robot_runs[(11, "none")]
     run_dir = tmp_path / "run"
     shutil.copytree(src, run_dir)
     old = read(run_dir / COST_FILE)
-    for key in SAVEABLE_KEYS:
-        del old[key]
+    if lacks == "saveable keys":
+        for key in SAVEABLE_KEYS:
+            del old[key]
+    else:
+        del old["conquered"]["steps_by_order"]
     (run_dir / COST_FILE).write_text(json.dumps(old))
     compact = tmp_path / "compact"
     compact.mkdir()
@@ -945,6 +954,28 @@ def test_the_campaign_report_sets_each_run_without_stopping_against_what_was_sav
         assert row[13:16] == [f"{p[3]} / {p[4]}" for p in pruners]
     assert pooled[3] == sci(sum(fulls))
     assert pooled[4] == f"{100 * (1 - sum(recency) / sum(fulls)):.1f} %"
+    # per training-set size n: the steps from the (n - 1)-th conquest to the n-th (or the end)
+    stages = text[text.index("By training-set size n") :]
+    stages = stages[: stages.index("\n\n", stages.index("| n |"))]
+    rows = {int(cells_of(line)[0]): cells_of(line) for line in stages.splitlines()[4:]}
+    spent, kept = {}, {}
+    for seed in ROBOT_SEEDS:
+        s = read(robot_runs[(seed, "none")] / "summary.json")
+        points = [*s["conquered"], s]
+        for n, (a, b) in enumerate(zip([None, *points], points, strict=False), 1):
+            full = b["steps_by_variant"]["ws0bs0"] - (a["steps_by_variant"]["ws0bs0"] if a else 0)
+            if full:
+                spent.setdefault(n, []).append(full)
+                kept.setdefault(n, []).append(
+                    b["steps_by_order"]["recency"] - (a["steps_by_order"]["recency"] if a else 0)
+                )
+    assert sorted(rows) == sorted(spent)
+    for n, row in rows.items():
+        assert row[1:4] == [
+            str(len(spent[n])),
+            sci(sum(spent[n])),
+            f"{100 * (1 - sum(kept[n]) / sum(spent[n])):.1f} %",
+        ]
 
 
 def test_the_campaign_report_has_table2_fig5_fig6_and_success_rates(campaign_reports):

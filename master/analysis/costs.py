@@ -270,6 +270,15 @@ def shaping_cost_table(run_dir: Path) -> dict[str, Any]:
         by_variant = _required(c, "steps_by_variant", where)
         for v in VARIANTS:
             steps[v].append(_required(by_variant, v, where))
+    by_order = s.get("steps_by_order") or None
+    # each order's steps when each environment was conquered: what was saveable at each
+    # training-set size (an order not yet counted at a conquest had simulated nothing)
+    at_conquest = (
+        {"steps_by_order": {o: [c.get("steps_by_order", {}).get(o, 0) for c in conquered]
+                            for o in by_order}}
+        if by_order
+        else {}
+    )  # fmt: skip
     table = {
         "format": COST_FORMAT,
         "kind": "shaping",
@@ -294,9 +303,10 @@ def shaping_cost_table(run_dir: Path) -> dict[str, Any]:
             "evaluations": [_required(c, "evaluations", where) for c in conquered],
             "cpu_s": [round(float(_required(c, "cpu_s", where)), 3) for c in conquered],
             "steps": steps,
+            **at_conquest,
         },
         "envs_per_genome": envs_per_genome(run.events),
-        "steps_by_order": s.get("steps_by_order") or None,
+        "steps_by_order": by_order,
         "pruners": _pruners(run.events, stopping, config),
     }
     return checked_shaping_table(table, str(run.run_dir))
@@ -378,6 +388,11 @@ def checked_shaping_table(table: Any, where: str) -> dict[str, Any]:
     steps = conquered.get("steps")
     if not isinstance(steps, dict) or not all(_numbers(steps.get(v), n) for v in VARIANTS):
         raise BadInput(f"{where}: conquered steps lacks {n} numbers for a variant")
+    orders = conquered.get("steps_by_order")
+    if orders is not None and not (
+        isinstance(orders, dict) and all(_numbers(series, n) for series in orders.values())
+    ):
+        raise BadInput(f"{where}: conquered steps_by_order lacks {n} numbers for an order")
     envs = table["envs_per_genome"]
     if envs is not None:
         if not isinstance(envs, dict) or not isinstance(envs.get("training_set_size"), list):
@@ -437,7 +452,10 @@ def load_run_costs(run_dir: Path, cache: bool = True) -> dict[str, Any]:
     has_events = (run_dir / EVENTS).is_file()
     if path.is_file():
         table = checked_cost_file(read_json(path), str(path))
-        outdated = table.get("kind") == "shaping" and not set(SAVEABLE_KEYS) <= table.keys()
+        outdated = table.get("kind") == "shaping" and (
+            not set(SAVEABLE_KEYS) <= table.keys()
+            or (bool(table["steps_by_order"]) and "steps_by_order" not in table["conquered"])
+        )
         if table["front_history_sha256"] == summary.get("front_history_sha256") and not (
             outdated and has_events
         ):

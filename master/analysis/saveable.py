@@ -36,6 +36,10 @@ class Saveable:
     by_order: dict[str, int]
     order: str
     pruners: tuple[PrunerOutcome, ...]
+    #: per training-set size n (the steps between conquering n - 1 environments and n, or
+    #: the run's end): (n, steps without stopping, ws1bs1's steps per order); empty for a
+    #: table written before the orders were kept per conquest
+    stages: tuple[tuple[int, int, dict[str, int]], ...] = ()
 
     def saved(self, name: str) -> float:
         return 1.0 - self.by_order[name] / self.full
@@ -65,9 +69,30 @@ def saveable_runs(runs: Sequence[RunCosts]) -> list[Saveable]:
                 {k: int(v) for k, v in by_order.items()},
                 order,
                 tuple(pruners),
+                stages(t["conquered"], int(full), by_order),
             )
         )
     return out
+
+
+def stages(
+    conquered: dict, full: int, by_order: dict[str, int]
+) -> tuple[tuple[int, int, dict[str, int]], ...]:
+    """What each training-set size cost, from the cumulative steps at every conquest and
+    the run's totals (the last size is the one the run ended at, unless it conquered all)."""
+    at = conquered.get("steps_by_order")
+    if not at or set(at) != set(by_order):
+        return ()
+    cumulative_full = [*conquered["steps"]["ws0bs0"], full]
+    cumulative = {o: [*at[o], by_order[o]] for o in by_order}
+    out = []
+    before_full, before = 0, dict.fromkeys(by_order, 0)
+    for i, total in enumerate(cumulative_full):
+        spent = total - before_full
+        if spent > 0:
+            out.append((i + 1, spent, {o: cumulative[o][i] - before[o] for o in by_order}))
+        before_full, before = total, {o: cumulative[o][i] for o in by_order}
+    return tuple(out)
 
 
 def _pct(x: float) -> str:
@@ -136,7 +161,7 @@ def saveable_lines(runs: Sequence[RunCosts]) -> list[str]:
         ]
         lines.append("| " + " | ".join(cells) + " |")
     if len(rows) == 1:
-        return lines
+        return lines + stage_lines(rows, head)
     full = sum(r.full for r in rows)
     pooled = {o: 1.0 - sum(r.by_order[o] for r in rows) / full for o in head}
     rules = {p.name: p for p in pooled_pruners(rows)}
@@ -157,4 +182,34 @@ def saveable_lines(runs: Sequence[RunCosts]) -> list[str]:
         "",
         "pooled: savings of the steps summed over the runs; the ratios' range over the runs",
     ]
+    return lines + stage_lines(rows, head)
+
+
+def stage_lines(rows: Sequence[Saveable], head: Sequence[str]) -> list[str]:
+    """The same savings per training-set size, pooled over the runs that spent steps at it."""
+    by_size: dict[int, list[tuple[int, dict[str, int]]]] = {}
+    for r in rows:
+        for size, spent, steps in r.stages:
+            by_size.setdefault(size, []).append((spent, steps))
+    if not by_size:
+        return []
+    order = rows[0].order if all(r.order == rows[0].order for r in rows) else None
+    lines = [
+        "",
+        "By training-set size n (the steps from conquering n - 1 environments to conquering n, "
+        "or to the run's end), pooled over the runs that spent steps at n:",
+        "",
+        "| n | runs | steps without stopping | "
+        + " | ".join(f"saved, {o}" for o in head)
+        + (f" | {order} / hindsight | {order} / floor |" if order else " |"),
+        "|---|---|---|" + "---|" * len(head) + ("---|---|" if order else ""),
+    ]
+    for size in sorted(by_size):
+        spent = sum(s for s, _ in by_size[size])
+        steps = {o: sum(st[o] for _, st in by_size[size]) for o in head}
+        cells = [str(size), str(len(by_size[size])), sci(spent)]
+        cells += [_pct(1.0 - steps[o] / spent) for o in head]
+        if order:
+            cells += [f"{steps[order] / steps[b]:.3f}" for b in (HINDSIGHT, FLOOR)]
+        lines.append("| " + " | ".join(cells) + " |")
     return lines
