@@ -12,7 +12,7 @@ their range over runs.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 
 from evo_iupg.common.core.counterfactual import FLOOR, HINDSIGHT
 from evo_iupg.common.core.ordering import ORDER_NAMES
@@ -106,15 +106,14 @@ def _span(values: Sequence[float]) -> str:
 
 def pooled_pruners(runs: Sequence[Saveable]) -> list[PrunerOutcome]:
     """Each rule's outcome summed over the runs that have a pruner table."""
-    totals: dict[str, list[int]] = {}
+    by_name: dict[str, list[PrunerOutcome]] = {}
     for run in runs:
         for p in run.pruners:
-            row = totals.setdefault(p.name, [0, 0, 0, 0, 0])
-            for i, n in enumerate(
-                (p.children, p.stopped, p.steps_full, p.steps_pruned, p.innocents_convicted)
-            ):
-                row[i] += n
-    return [PrunerOutcome(name, *row) for name, row in totals.items()]
+            by_name.setdefault(p.name, []).append(p)
+    return [
+        PrunerOutcome(name, *map(sum, zip(*(astuple(p)[1:] for p in rows), strict=True)))
+        for name, rows in by_name.items()
+    ]
 
 
 def _rule_cell(p: PrunerOutcome | None) -> str:
@@ -160,13 +159,17 @@ def saveable_lines(runs: Sequence[RunCosts]) -> list[str]:
             *(_rule_cell(by_rule.get(u)) for u in UNSAFE),
         ]
         lines.append("| " + " | ".join(cells) + " |")
-    if len(rows) == 1:
-        return lines + stage_lines(rows, head)
+    if len(rows) > 1:
+        lines += _pooled_lines(rows, head)
+    return lines + stage_lines(rows, head)
+
+
+def _pooled_lines(rows: Sequence[Saveable], head: Sequence[str]) -> list[str]:
     full = sum(r.full for r in rows)
     pooled = {o: 1.0 - sum(r.by_order[o] for r in rows) / full for o in head}
     rules = {p.name: p for p in pooled_pruners(rows)}
     safe_pooled = rules.get(SAFE)
-    lines.append(
+    row = (
         "| **pooled** | | | "
         + sci(full)
         + " | "
@@ -178,11 +181,11 @@ def saveable_lines(runs: Sequence[RunCosts]) -> list[str]:
         + " | ".join(_rule_cell(rules.get(u)) for u in UNSAFE)
         + " |"
     )
-    lines += [
+    return [
+        row,
         "",
         "pooled: savings of the steps summed over the runs; the ratios' range over the runs",
     ]
-    return lines + stage_lines(rows, head)
 
 
 def stage_lines(rows: Sequence[Saveable], head: Sequence[str]) -> list[str]:
