@@ -40,7 +40,6 @@ import os
 import shutil
 import subprocess
 import sys
-import threading
 import time
 import tomllib
 import traceback
@@ -54,6 +53,7 @@ import zenoh
 from evo_iupg.common.core.config import flatten
 from evo_iupg.common.core.errors import BadInput, RunFailed, debugging, one_line
 from evo_iupg.common.core.jobs import STOPPING_NAMES
+from evo_iupg.common.transport.membership import Members
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
 from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
 from evo_iupg.master.analysis.costs import write_cost_table
@@ -461,8 +461,7 @@ class ServiceRunner:
         config = session_config(
             serving.mode, listen, list(serving.connect), serving.zenoh_config, serving.lease_ms
         )
-        self._followers: set[str] = set()
-        self._lock = threading.Lock()
+        self._followers = Members()
         self._answer = b""
         self.set_current(None)
         self.session = open_session(config)
@@ -497,16 +496,10 @@ class ServiceRunner:
             query.reply(query.key_expr, self._answer)
 
     def _on_liveliness(self, sample: Any) -> None:
-        worker = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self._lock:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                self._followers.discard(worker)
-            else:
-                self._followers.add(worker)
+        self._followers.update(str(sample.key_expr), sample.kind != zenoh.SampleKind.DELETE)
 
     def followers(self) -> int:
-        with self._lock:
-            return len(self._followers)
+        return len(self._followers)
 
     def run(self, index: int, spec: RunSpec, out: Path, resume: bool) -> None:
         keys = self.keys.run_keys(index)

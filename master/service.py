@@ -32,6 +32,7 @@ import zenoh
 from evo_iupg.common.core.errors import BadInput, ForcedStop, RunFailed
 from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.core.task import Task
+from evo_iupg.common.transport.membership import Members
 from evo_iupg.common.transport.session import Keys, open_session
 from evo_iupg.common.transport.wire import (
     MALFORMED,
@@ -123,6 +124,7 @@ class MasterService:
         # this master incarnation: a resumed master ignores results of jobs its dead
         # predecessor issued, whose ids it reuses
         self.issuer = uuid.uuid4().hex[:12]
+        self.members = Members()  # the worker ids that hold a liveliness token
         self.gone: set[str] = set()  # workers whose liveliness token went away
         #: worker -> why it cannot build the task, and when it said so
         self.unable: dict[str, tuple[str, float]] = {}
@@ -210,9 +212,10 @@ class MasterService:
             query.reply(query.key_expr, self._ack)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        worker = str(sample.key_expr).rsplit("/", 1)[-1]
-        gone = sample.kind == zenoh.SampleKind.DELETE
-        self.inbox.put(("gone" if gone else "joined", worker))
+        alive = sample.kind != zenoh.SampleKind.DELETE
+        worker = self.members.update(str(sample.key_expr), alive)
+        if worker is not None:  # None: another process of that id still holds it
+            self.inbox.put(("joined" if alive else "gone", worker))
 
     def close(self) -> None:
         try:

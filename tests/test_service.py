@@ -12,6 +12,7 @@ import zenoh
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.jobs import Result
 from evo_iupg.common.transport import session
+from evo_iupg.common.transport.membership import Members
 from evo_iupg.common.transport.session import Keys, open_session, session_config
 from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode, results_to_wire
 from evo_iupg.master import service
@@ -392,7 +393,7 @@ def test_a_worker_that_asks_after_the_grace_still_hears_done(tmp_path):
     def late(endpoint, keys):
         def ask_late() -> None:
             session = open_session(session_config("client", [], [endpoint]))
-            token = session.liveliness().declare_token(keys.worker("late"))
+            token = session.liveliness().declare_token(keys.worker("late", "c1"))
             try:
                 run_dir = tmp_path / "run"
                 deadline = time.monotonic() + 60
@@ -456,3 +457,78 @@ def test_a_second_worker_with_the_id_of_a_live_one_is_refused(tmp_path, monkeypa
                 Worker(keys, session_config("client", [], [endpoint]), "*")
         # once the first has left, its id is free again
         Worker(keys, session_config("client", [], [endpoint]), "twin").close()
+
+
+def _claim_together(keys: Keys, endpoint: str, worker_id: str) -> tuple[list, list[str]]:
+    """Two workers of one id on sessions opened first, claiming it at one moment: the kept
+    workers (closed) and the refusals."""
+    sessions = [open_session(session_config("client", [], [endpoint])) for _ in "ab"]
+    start = threading.Barrier(2, timeout=20)
+    kept: list[Worker] = []
+    refused: list[str] = []
+
+    def claim(s: zenoh.Session) -> None:
+        start.wait()
+        try:
+            kept.append(Worker(keys, None, worker_id, session=s))
+        except BadInput as err:
+            refused.append(str(err))
+
+    threads = [threading.Thread(target=claim, args=(s,)) for s in sessions]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    for w in kept:
+        w.close()
+    for s in sessions:
+        s.close()
+    return kept, refused
+
+
+def test_of_two_workers_started_together_with_one_id_exactly_one_keeps_it(monkeypatch):
+    monkeypatch.setattr(worker_service, "ID_FREE_WAIT_S", 3.0)
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    with open_session(session_config("peer", [endpoint], [])):
+        for round_ in range(4):
+            kept, refused = _claim_together(Keys("race"), endpoint, "twin")
+            assert len(kept) == 1 and len(refused) == 1, (round_, refused)
+            assert "worker id 'twin' is in use" in refused[0]
+
+
+def test_a_worker_id_is_gone_only_when_the_last_process_holding_it_is():
+    members = Members()
+    keys = Keys("m")
+    assert members.update(keys.worker("w", "c1"), alive=True) == "w"  # joined
+    assert members.update(keys.worker("w", "c2"), alive=True) is None  # a twin: still w
+    assert members.update(keys.worker("v", "c3"), alive=True) == "v"
+    assert len(members) == 2
+    assert members.update(keys.worker("w", "c2"), alive=False) is None  # the twin left
+    assert members.update(keys.worker("w", "c1"), alive=False) == "w"  # gone
+    assert members.update(keys.worker("w", "c1"), alive=False) is None  # told twice
+    assert len(members) == 1
+
+
+def test_a_twin_refused_mid_run_costs_the_worker_holding_the_id_nothing(tmp_path, monkeypatch):
+    monkeypatch.setattr(worker_service, "ID_FREE_WAIT_S", 0.5)
+    refused: list[str] = []
+
+    def twin_mid_run(endpoint, keys):
+        def attempt() -> None:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:  # the run is under way, w0 holds jobs
+                if sum(e["type"] == "evaluation" for e in read_events(tmp_path / "run")) >= 20:
+                    break
+                time.sleep(0.05)
+            try:
+                Worker(keys, session_config("client", [], [endpoint]), "w0").close()
+            except BadInput as err:
+                refused.append(str(err))
+
+        threading.Thread(target=attempt, daemon=True).start()
+
+    sets = {"budget.evaluations": "200", "threshold": "0.99", "step_s": "0.002"}
+    summary, _ = serve(tmp_path, sets, before_run=twin_mid_run, task="synthetic:SlowStepTask")
+    assert len(refused) == 1 and "worker id 'w0' is in use" in refused[0]
+    assert summary["evaluations"] == 200 and summary["workers_seen"] == 3
+    assert summary["workers_lost"] == 0 and summary["requeued_jobs"] == 0

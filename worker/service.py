@@ -36,6 +36,7 @@ from evo_iupg.common.core.errors import BadInput, one_line
 from evo_iupg.common.core.evaluator import StepHook, evaluate
 from evo_iupg.common.core.jobs import Job, Result, Stopping
 from evo_iupg.common.core.task import Task, load_task_class
+from evo_iupg.common.transport.membership import claim_worker_id, new_claim
 from evo_iupg.common.transport.session import (
     NO_LINK_ADVICE,
     CampaignKeys,
@@ -154,7 +155,7 @@ class Worker:
         self.max_batch = max_batch
         self._mean_eval_s = 0.0  # running mean of this worker's evaluation times
         self.worker_id = worker_id or default_worker_id()
-        checked_id("--id", self.worker_id)  # it names a key: evo/RUN/workers/ID
+        checked_id("--id", self.worker_id)  # it names a key: evo/RUN/workers/ID/CLAIM
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
         self.max_idle_s = max_idle_s
@@ -166,8 +167,9 @@ class Worker:
         self.stats = WorkerStats(started=time.perf_counter())
         token = None
         try:  # a refused id, or Ctrl-C or SIGTERM while it starts, leaves nothing declared
-            self._claim_id(keys.worker(self.worker_id))
-            token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
+            # the master tells workers apart by id: two of one id would take each other's
+            # results as proof that jobs sent to them were lost, and one dying would go unseen
+            token = claim_worker_id(self.session, keys, self.worker_id, ID_FREE_WAIT_S)
             self._front = self.session.declare_subscriber(keys.front, zenoh.handlers.RingChannel(1))
         except BaseException:
             if self._owns_session:
@@ -178,21 +180,6 @@ class Worker:
         self._token = token
         self._task: Task | None = None
         self._spec: dict[str, Any] | None = None
-
-    def _claim_id(self, key: str) -> None:
-        """Refuse an id that another live worker of this run holds: the master tells workers
-        apart by id, so two of one id would take each other's results as proof that jobs
-        sent to them were lost (requeued, their results dropped), and one dying would go
-        unnoticed."""
-        deadline = time.monotonic() + ID_FREE_WAIT_S
-        while any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
-            if time.monotonic() >= deadline:
-                raise BadInput(
-                    f"worker id {self.worker_id!r} is in use by another worker of run "
-                    f"{self.keys.run_id!r}: give each worker its own --id (a worker of that id "
-                    "that has just died holds it until its link lease runs out)"
-                )
-            time.sleep(0.5)
 
     @property
     def joined(self) -> bool:
@@ -547,7 +534,10 @@ class CampaignFollower:
         self.stats = FollowStats(started=time.perf_counter())
         self.served: list[str] = []  # run ids, in the order this worker joined them
         self._hello = encode("hello", keys.campaign_id, {"worker": self.worker_id})
-        self._token = self.session.liveliness().declare_token(keys.worker(self.worker_id))
+        # the run's Worker claims the id; this token only says the follower is there
+        self._token = self.session.liveliness().declare_token(
+            keys.worker(self.worker_id, new_claim())
+        )
 
     def close(self) -> None:
         self.session.close()

@@ -2,12 +2,13 @@
 
 Keys of run R: ``evo/R/next`` (the master's job queryable: workers pull), ``evo/R/result``
 (results, BLOCK), ``evo/R/heartbeat`` (a worker still on a job), ``evo/R/front`` (the live bar
-set), ``evo/R/config`` (queryable: the run's resolved config), ``evo/R/workers/<id>``
-(liveliness tokens).
+set), ``evo/R/config`` (queryable: the run's resolved config), ``evo/R/workers/<id>/<claim>``
+(liveliness tokens, one claim per worker process).
 
 Keys of campaign C: ``evo/campaign/C/current`` (the campaign master's queryable: which run is
-being served, or that the campaign is finished) and ``evo/campaign/C/workers/<id>`` (liveliness
-tokens of the workers following it). Its runs are ordinary runs with run ids ``C-1``, ``C-2``...
+being served, or that the campaign is finished) and ``evo/campaign/C/workers/<id>/<claim>``
+(liveliness tokens of the workers following it). Its runs are ordinary runs with run ids
+``C-1``, ``C-2``...
 
 A ``--zenoh-config`` file is loaded as is (TLS, user/password, access control pass through);
 explicit endpoints and the mode are then set on top, and multicast scouting is off unless the
@@ -32,8 +33,26 @@ def checked_id(what: str, value: str) -> None:
         raise BadInput(f"{what} {value!r}: must be non-empty without / * $ ? #")
 
 
+class WorkerKeys:
+    """Liveliness tokens: ``<prefix>/workers/<id>/<claim>``. Each worker process declares its
+    own claim under its id, so two processes started with one id hold two keys that a
+    liveliness get tells apart (one key held twice answers once). Subclasses give ``prefix``."""
+
+    prefix: str
+
+    def worker(self, worker_id: str, claim: str) -> str:
+        return f"{self.prefix}/workers/{worker_id}/{claim}"
+
+    def worker_claims(self, worker_id: str) -> str:
+        return f"{self.prefix}/workers/{worker_id}/*"
+
+    @property
+    def workers(self) -> str:
+        return f"{self.prefix}/workers/*/*"
+
+
 @dataclass(frozen=True)
-class Keys:
+class Keys(WorkerKeys):
     run_id: str
 
     def __post_init__(self) -> None:
@@ -67,16 +86,9 @@ class Keys:
     def failure(self) -> str:
         return f"{self.prefix}/failure"
 
-    def worker(self, worker_id: str) -> str:
-        return f"{self.prefix}/workers/{worker_id}"
-
-    @property
-    def workers(self) -> str:
-        return f"{self.prefix}/workers/*"
-
 
 @dataclass(frozen=True)
-class CampaignKeys:
+class CampaignKeys(WorkerKeys):
     """The key space of a campaign: which of its runs is current, who follows it."""
 
     campaign_id: str
@@ -91,13 +103,6 @@ class CampaignKeys:
     @property
     def current(self) -> str:
         return f"{self.prefix}/current"
-
-    def worker(self, worker_id: str) -> str:
-        return f"{self.prefix}/workers/{worker_id}"
-
-    @property
-    def workers(self) -> str:
-        return f"{self.prefix}/workers/*"
 
     def run_keys(self, index: int) -> Keys:
         """The keys of the campaign's run number ``index`` (1-based)."""
