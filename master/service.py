@@ -81,7 +81,8 @@ class ServiceCounters:
     lease_expired: int = 0
     #: jobs requeued because their worker sent the result of a job sent to it after them
     passed_over: int = 0
-    workers_lost: int = 0
+    workers_lost: int = 0  # gone without a word while holding jobs
+    workers_left: int = 0  # stopped (Ctrl-C, SIGTERM) while holding jobs, and said so
     jobs_sent: int = 0
     failures: int = 0  # failure reports: workers that cannot build the task, jobs that raised
     #: job requests answered "idle" while jobs were out: the search had nothing to hand out
@@ -126,6 +127,7 @@ class MasterService:
         self.issuer = uuid.uuid4().hex[:12]
         self.members = Members()  # the worker ids that hold a liveliness token
         self.gone: set[str] = set()  # workers whose liveliness token went away
+        self.leaving: set[str] = set()  # workers that said they were stopped, not yet gone
         #: worker -> why it cannot build the task, and when it said so
         self.unable: dict[str, tuple[str, float]] = {}
         self._unable_since: float | None = None  # see _check_workers_can_run
@@ -303,6 +305,7 @@ class MasterService:
         result["lease_expired"] = self.counters.lease_expired
         result["passed_over"] = self.counters.passed_over
         result["workers_lost"] = self.counters.workers_lost
+        result["workers_left"] = self.counters.workers_left
         result["workers_seen"] = len(self.workers_seen | self.workers_before)
         result["jobs_sent"] = self.counters.jobs_sent
         result["failures"] = self.counters.failures
@@ -366,6 +369,7 @@ class MasterService:
         elif kind == "joined":
             self.workers_seen.add(data)
             self.gone.discard(data)
+            self.leaving.discard(data)
             self.unable.pop(data, None)  # a worker restarted under its id (mended?) asks again
         elif kind == "gone":
             self._on_worker_gone(data)
@@ -487,7 +491,10 @@ class MasterService:
 
     def _on_failure(self, data: bytes) -> None:
         try:
-            _, body = decode(data, self.keys.run_id, {"failure"})
+            kind, body = decode(data, self.keys.run_id, {"failure", "leaving"})
+            if kind == "leaving":
+                self.leaving.add(str(body["worker"]))
+                return
             worker, error = str(body["worker"]), str(body["error"])
             job_id = None if body["job_id"] is None else int(body["job_id"])
             attempt = None if body["attempt"] is None else int(body["attempt"])
@@ -569,15 +576,27 @@ class MasterService:
         # its parked requests would hand jobs to nobody
         self.parked = deque(entry for entry in self.parked if entry[2] != worker)
         lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
+        stopped = worker in self.leaving  # it said it was stopped: its genome did nothing
+        self.leaving.discard(worker)
         if lost:
-            self.counters.workers_lost += 1
-            log.warning("worker %s is gone; its %d jobs go out again", worker, len(lost))
+            if stopped:
+                self.counters.workers_left += 1
+            else:
+                self.counters.workers_lost += 1
+            log.warning(
+                "worker %s %s; its %d jobs go out again",
+                worker,
+                "was stopped" if stopped else "is gone",
+                len(lost),
+            )
+        why = "worker left" if stopped else "worker gone"
         for job_id in lost:
-            self.search.requeue(job_id, "worker gone", self.in_flight.pop(job_id).worker)
-        if running is not None:
+            self.search.requeue(job_id, why, self.in_flight.pop(job_id).worker)
+        if running is not None and not stopped:
             # a genome that crashes its simulator kills each worker that takes it: counted as
             # a failed evaluation, so that it ends the run rather than every worker in turn
-            # (a worker lost for another reason costs an innocent genome one count)
+            # (a worker killed without a word for another reason, SIGKILL or a lost node,
+            # costs an innocent genome one count)
             self._count_failure(
                 running.genome_id,
                 running.job_id,

@@ -69,6 +69,9 @@ GONE_AFTER_LAST_S = 60.0  # a campaign's last run served: leave after this long 
 #: a worker id held by another worker of the run is waited for this long (a worker of that id
 #: that has just died holds it until its link lease runs out), then refused
 ID_FREE_WAIT_S = 15.0
+#: how long a stopped worker waits for the master to hear that it leaves (s): within the
+#: 10 s that docker stop grants before its SIGKILL
+LEAVING_WAIT_S = 2.0
 
 
 @dataclass
@@ -267,7 +270,26 @@ class Worker:
     def run(self, max_jobs: int = 0, leave: Callable[[], bool] | None = None) -> int:
         """Work until the master says the run is done (returns jobs evaluated). ``leave`` is
         asked whenever the run's master did not answer: True ends the loop (a campaign has
-        moved on to another run, whose master will never answer for this one)."""
+        moved on to another run, whose master will never answer for this one). Stopped by
+        Ctrl-C or SIGTERM, the worker says so before it goes (see :meth:`_say_leaving`)."""
+        try:
+            return self._work(max_jobs, leave)
+        except KeyboardInterrupt:
+            self._say_leaving()
+            raise
+
+    def _say_leaving(self) -> None:
+        """Tell the master this worker was stopped (docker stop, a preempted node, Ctrl-C),
+        so that the genome it was evaluating goes out again without a failure counted
+        against it: only a worker lost without a word may have been killed by its genome."""
+        if self._task is None:  # never joined: no job of this run can be out with it
+            return
+        payload = encode("leaving", self.keys.run_id, {"worker": self.worker_id})
+        replies = self.session.get(self.keys.failure, payload=payload, timeout=LEAVING_WAIT_S)
+        if self._receive(replies, frozenset({"ack"})) is None:
+            log.warning("the master did not hear that this worker is leaving")
+
+    def _work(self, max_jobs: int, leave: Callable[[], bool] | None) -> int:
         idle_since = time.perf_counter()
         backoff = 0.05
         prefetched: Any = None

@@ -26,8 +26,9 @@ from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
 from evo_iupg.common.core.task import Task
 
-SCHEMA_VERSION = 4  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
-# 4: so do results ("results")
+SCHEMA_VERSION = 5  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
+# 4: so do results ("results"); 5: liveliness tokens name a claim under the worker id, and a
+# stopped worker says it is leaving ("leaving")
 KINDS = frozenset(
     {
         "hello",
@@ -39,6 +40,7 @@ KINDS = frozenset(
         "front",
         "config",
         "failure",
+        "leaving",
         "ack",
         "current",
     }
