@@ -299,6 +299,7 @@ class CampaignIndex:
         self.out = Path(out)
         self.path = self.out / INDEX
         self.plan = plan
+        self.added: list[str] = []  # runs a grown plan added to an existing campaign
         if self.path.exists():
             self.data = self._existing(campaign_id)
         else:
@@ -312,24 +313,46 @@ class CampaignIndex:
             names = [r["name"] for r in runs]
         except (KeyError, TypeError) as exc:
             raise BadInput(f"{self.path}: not a campaign index ({exc!r} missing)") from None
-        if stored_sha != self.plan.sha256:
-            diff = plan_difference(stored_plan, self.plan.data) or "it hashes differently"
-            raise BadInput(
-                f"{self.out}: holds a campaign of another plan ({diff}); run the plan it was "
-                f"started with ({self.out / PLAN_COPY}) or give another --out"
-            )
         if campaign_id is not None and campaign_id != stored_id:
             raise BadInput(
                 f"{self.out}: its campaign id is {stored_id!r}, not {campaign_id!r} "
                 "(drop --campaign-id to keep it)"
             )
         planned = [r.name for r in self.plan.runs]
+        if stored_sha != self.plan.sha256:
+            if len(planned) > len(names) and planned[: len(names)] == names:
+                return self._grown(data)
+            diff = plan_difference(stored_plan, self.plan.data) or "it hashes differently"
+            raise BadInput(
+                f"{self.out}: holds a campaign of another plan ({diff}); run the plan it was "
+                f"started with ({self.out / PLAN_COPY}), give another --out, or only add runs "
+                "after the ones it has (seeds at the end of the last [[runs]], or new [[runs]])"
+            )
         if names != planned:
             raise BadInput(
                 f"{self.path}: lists runs {', '.join(names)}, but the plan now makes "
                 f"{', '.join(planned)} (the task's presets changed?)"
             )
         return data
+
+    def _grown(self, data: dict[str, Any]) -> dict[str, Any]:
+        """The index of a campaign whose plan now adds runs after every run it had: those
+        keep their entries, status and directories (a run's name holds its whole config, so
+        equal names are equal runs); the new ones are pending. The plan copy is replaced."""
+        cid = str(data["campaign_id"])
+        new = self.plan.runs[len(data["runs"]) :]
+        self.added = [r.name for r in new]
+        data["runs"].extend(_index_entry(cid, r) for r in new)
+        data["plan"], data["plan_sha256"] = self.plan.data, self.plan.sha256
+        data["plan_file"] = str(self.plan.path)
+        self._copy_plan()
+        atomic_write_json(self.path, data)
+        return data
+
+    def _copy_plan(self) -> None:
+        copy = self.out / PLAN_COPY
+        if not (copy.exists() and copy.samefile(self.plan.path)):
+            shutil.copyfile(self.plan.path, copy)
 
     def _create(self, campaign_id: str | None) -> dict[str, Any]:
         if self.out.exists() and not self.out.is_dir():
@@ -345,30 +368,13 @@ class CampaignIndex:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise BadInput(f"--out {self.out}: cannot create it ({exc.strerror or exc})") from None
-        copy = self.out / PLAN_COPY
-        if not (copy.exists() and copy.samefile(self.plan.path)):
-            shutil.copyfile(self.plan.path, copy)
+        self._copy_plan()
         data = {
             "campaign_id": cid,
             "plan": self.plan.data,
             "plan_sha256": self.plan.sha256,
             "plan_file": str(self.plan.path),
-            "runs": [
-                {
-                    "name": r.name,
-                    "run_id": f"{cid}-{r.index}",
-                    "task": r.spec.task_name,
-                    "preset": r.spec.preset,
-                    "seed": r.spec.seed,
-                    "stopping": r.spec.stopping.name,
-                    "set": r.overrides,
-                    "dir": r.dir,
-                    "status": PENDING,
-                    "summary": None,
-                    "error": None,
-                }
-                for r in self.plan.runs
-            ],
+            "runs": [_index_entry(cid, r) for r in self.plan.runs],
         }
         atomic_write_json(self.path, data)
         return data
@@ -406,6 +412,23 @@ class CampaignIndex:
         entry = self.runs[i]
         entry["status"], entry["summary"], entry["error"] = status, summary, error
         atomic_write_json(self.path, self.data)
+
+
+def _index_entry(campaign_id: str, r: PlannedRun) -> dict[str, Any]:
+    """A planned run as the index lists it, not yet run."""
+    return {
+        "name": r.name,
+        "run_id": f"{campaign_id}-{r.index}",
+        "task": r.spec.task_name,
+        "preset": r.spec.preset,
+        "seed": r.spec.seed,
+        "stopping": r.spec.stopping.name,
+        "set": r.overrides,
+        "dir": r.dir,
+        "status": PENDING,
+        "summary": None,
+        "error": None,
+    }
 
 
 # --------------------------------------------------------------------------- runners
@@ -567,6 +590,12 @@ def run_campaign(
     ``serving`` None: serially in this process; else over Zenoh as it says."""
     out = Path(out)
     index = CampaignIndex(out, plan, campaign_id)
+    if index.added:
+        _say(
+            show_progress,
+            f"campaign {index.campaign_id}: the plan adds {counted(len(index.added), 'run')} "
+            f"after the {len(index.runs) - len(index.added)} it had: {', '.join(index.added)}",
+        )
     for i in index.rerun_indices(rerun):  # all named runs checked before any is cleared
         shutil.rmtree(index.out / index.runs[i]["dir"], ignore_errors=True)
         index.set_status(i, PENDING)

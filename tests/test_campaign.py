@@ -225,6 +225,34 @@ def two_finished_symreg_runs(tmp_path):
     return out, args, run_dir, json.loads((run_dir / "summary.json").read_text())
 
 
+def test_a_plan_that_only_adds_runs_grows_its_campaign_and_keeps_what_is_done(tmp_path):
+    out, args, _, _ = two_finished_symreg_runs(tmp_path)
+    plan = Path(args[1])
+    done_before = files_state(out / "runs")
+    plan.write_text(plan.read_text().replace("seeds = [1, 2]", "seeds = [1, 2, 3]"))
+    grown = evo(*(a for a in args if a != "--quiet"), timeout=TIMEOUT)
+    assert grown.returncode == 0, grown.stderr
+    assert "the plan adds 1 run after the 2 it had: symreg-tiny-s3-both" in grown.stderr
+    data = index(out)
+    assert [r["name"] for r in data["runs"]] == [f"symreg-tiny-s{s}-both" for s in (1, 2, 3)]
+    assert [r["status"] for r in data["runs"]] == ["done"] * 3
+    assert data["runs"][2]["run_id"] == f"{data['campaign_id']}-3"
+    assert data["plan"]["seeds"] == [1, 2, 3] and (out / "plan.toml").read_bytes() == (
+        plan.read_bytes()
+    )
+    after = files_state(out / "runs")
+    assert {k: after[k] for k in done_before} == done_before  # the done runs untouched
+    assert any(k.startswith("symreg-tiny-s3-both/") for k in after)
+    # runs put before or between the ones it has are another plan: refused, nothing touched
+    before = files_state(out)
+    plan.write_text(plan.read_text().replace("seeds = [1, 2, 3]", "seeds = [0, 1, 2, 3]"))
+    refused = evo(*args, timeout=TIMEOUT)
+    assert refused.returncode == 2
+    line = one_error_line(refused)
+    assert "another plan" in line and "only add runs after the ones it has" in line, line
+    assert files_state(out) == before
+
+
 def test_a_run_directory_without_a_checkpoint_is_started_afresh(tmp_path):
     out, args, run_dir, whole = two_finished_symreg_runs(tmp_path)
     # as if killed before its first checkpoint: running, a config and a torn log
