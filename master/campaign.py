@@ -23,7 +23,8 @@ atomically after every change of a run's status), ``runs/<name>/`` (one run dire
 ``<task>-<preset>-s<seed>-<stopping>``, with ``-<hash>`` of the ``set`` overrides when there are
 any) and, with local workers, ``workers.log``. Running the same command again resumes: finished
 runs are skipped, a run with a checkpoint resumes from it, a run directory without one is
-started afresh, a failed run is tried again. Another plan against the same directory is refused.
+started afresh, a failed run is tried again. A plan that only adds runs after the ones the
+directory has grows the campaign; any other plan against the same directory is refused.
 
 Runs are serial in-process (``--workers 0``), or served over Zenoh: the campaign master opens one
 session, declares ``evo/campaign/<id>/current`` (which run is being served, ``current`` messages)
@@ -326,7 +327,8 @@ class CampaignIndex:
             raise BadInput(
                 f"{self.out}: holds a campaign of another plan ({diff}); run the plan it was "
                 f"started with ({self.out / PLAN_COPY}), give another --out, or only add runs "
-                "after the ones it has (seeds at the end of the last [[runs]], or new [[runs]])"
+                "after the ones it has (seeds at the end of the last [[runs]]'s own seeds, or "
+                "new [[runs]] at the end)"
             )
         if names != planned:
             raise BadInput(
@@ -338,16 +340,21 @@ class CampaignIndex:
     def _grown(self, data: dict[str, Any]) -> dict[str, Any]:
         """The index of a campaign whose plan now adds runs after every run it had: those
         keep their entries, status and directories (a run's name holds its whole config, so
-        equal names are equal runs); the new ones are pending. The plan copy is replaced."""
+        equal names are equal runs); the new ones are pending. Written by :meth:`grow`, once
+        the command has nothing left to refuse."""
         cid = str(data["campaign_id"])
         new = self.plan.runs[len(data["runs"]) :]
         self.added = [r.name for r in new]
         data["runs"].extend(_index_entry(cid, r) for r in new)
         data["plan"], data["plan_sha256"] = self.plan.data, self.plan.sha256
         data["plan_file"] = str(self.plan.path)
-        self._copy_plan()
-        atomic_write_json(self.path, data)
         return data
+
+    def grow(self) -> None:
+        """Write the grown index and replace the plan copy (nothing to do if none grew)."""
+        if self.added:
+            self._copy_plan()
+            atomic_write_json(self.path, self.data)
 
     def _copy_plan(self) -> None:
         copy = self.out / PLAN_COPY
@@ -590,13 +597,15 @@ def run_campaign(
     ``serving`` None: serially in this process; else over Zenoh as it says."""
     out = Path(out)
     index = CampaignIndex(out, plan, campaign_id)
+    again = index.rerun_indices(rerun)  # all named runs checked before anything is written
     if index.added:
+        index.grow()
         _say(
             show_progress,
             f"campaign {index.campaign_id}: the plan adds {counted(len(index.added), 'run')} "
             f"after the {len(index.runs) - len(index.added)} it had: {', '.join(index.added)}",
         )
-    for i in index.rerun_indices(rerun):  # all named runs checked before any is cleared
+    for i in again:  # all named runs checked before any is cleared
         shutil.rmtree(index.out / index.runs[i]["dir"], ignore_errors=True)
         index.set_status(i, PENDING)
         _say(show_progress, f"campaign {index.campaign_id}: {index.runs[i]['name']} runs again")

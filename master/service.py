@@ -125,7 +125,8 @@ class MasterService:
         # this master incarnation: a resumed master ignores results of jobs its dead
         # predecessor issued, whose ids it reuses
         self.issuer = uuid.uuid4().hex[:12]
-        self.members = Members()  # the worker ids that hold a liveliness token
+        # the worker ids that hold a liveliness token: "joined" and "gone" into the inbox
+        self.members = Members(lambda kind, worker: self.inbox.put((kind, worker)))
         self.gone: set[str] = set()  # workers whose liveliness token went away
         self.leaving: set[str] = set()  # workers that said they were stopped, not yet gone
         #: worker -> why it cannot build the task, and when it said so
@@ -214,10 +215,7 @@ class MasterService:
             query.reply(query.key_expr, self._ack)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        alive = sample.kind != zenoh.SampleKind.DELETE
-        worker = self.members.update(str(sample.key_expr), alive)
-        if worker is not None:  # None: another process of that id still holds it
-            self.inbox.put(("joined" if alive else "gone", worker))
+        self.members.update(str(sample.key_expr), sample.kind != zenoh.SampleKind.DELETE)
 
     def close(self) -> None:
         try:
@@ -395,7 +393,7 @@ class MasterService:
             self._drop("hello", err)
             query.drop()
             return
-        if worker in self.gone:
+        if worker in self.gone or worker in self.leaving:
             query.drop()
             return
         self.parked.append((time.perf_counter(), query, worker, want))
@@ -493,7 +491,7 @@ class MasterService:
         try:
             kind, body = decode(data, self.keys.run_id, {"failure", "leaving"})
             if kind == "leaving":
-                self.leaving.add(str(body["worker"]))
+                self._on_leaving(str(body["worker"]))
                 return
             worker, error = str(body["worker"]), str(body["error"])
             job_id = None if body["job_id"] is None else int(body["job_id"])
@@ -520,6 +518,16 @@ class MasterService:
             del self.in_flight[job_id]
             self.search.requeue(job_id, "failed", worker)
         self._count_failure(job_id if genome_id is None else genome_id, job_id, worker, error)
+
+    def _on_leaving(self, worker: str) -> None:
+        """A worker said it was stopped: no more jobs for it (its requests still parked would
+        hand them to a worker on its way out); its token going says when its jobs go out."""
+        if worker in self.gone:  # gone before it could say so (no ack came back to it)
+            return
+        self.leaving.add(worker)
+        for entry in [e for e in self.parked if e[2] == worker]:
+            self.parked.remove(entry)
+            entry[1].drop()
 
     def _count_failure(self, genome_id: int, job_id: int, worker: str, error: str) -> None:
         """One more failed evaluation of ``genome_id`` (by genome: its retries are its own

@@ -243,9 +243,17 @@ def test_a_plan_that_only_adds_runs_grows_its_campaign_and_keeps_what_is_done(tm
     after = files_state(out / "runs")
     assert {k: after[k] for k in done_before} == done_before  # the done runs untouched
     assert any(k.startswith("symreg-tiny-s3-both/") for k in after)
-    # runs put before or between the ones it has are another plan: refused, nothing touched
+    again = evo(*args, timeout=TIMEOUT)  # the grown plan is the campaign's plan now
+    assert again.returncode == 0 and "3 runs: 3 done, 0 failed" in again.stdout, again.stderr
+    assert files_state(out / "runs") == after
+    # a grown plan with a --rerun that names no run is refused before anything is written
     before = files_state(out)
-    plan.write_text(plan.read_text().replace("seeds = [1, 2, 3]", "seeds = [0, 1, 2, 3]"))
+    plan.write_text(plan.read_text().replace("seeds = [1, 2, 3]", "seeds = [1, 2, 3, 4]"))
+    misspelt = evo(*args, "--rerun", "symreg-tiny-s9-both", timeout=TIMEOUT)
+    assert misspelt.returncode == 2 and "--rerun symreg-tiny-s9-both" in misspelt.stderr
+    assert files_state(out) == before
+    # runs put before or between the ones it has are another plan: refused, nothing touched
+    plan.write_text(plan.read_text().replace("seeds = [1, 2, 3, 4]", "seeds = [0, 1, 2, 3]"))
     refused = evo(*args, timeout=TIMEOUT)
     assert refused.returncode == 2
     line = one_error_line(refused)

@@ -106,11 +106,11 @@ def test_sigkill_of_a_worker_requeues_its_job(cluster_factory):
 def test_a_worker_stopped_by_sigterm_says_so_and_its_genome_is_charged_nothing(cluster_factory):
     # docker stop, a preempted node: unlike a worker killed without a word, one that was
     # stopped cannot have been killed by the genome it was evaluating
-    c = cluster_factory("stop-worker", BUDGET)
+    c = cluster_factory("stop-worker", ["budget.evaluations=60", *BUDGET[1:]])
     c.start_master()
     victim = c.start_worker(0)
     c.start_worker(1)
-    wait_for(lambda: evaluations_logged(c.out) >= 30, 60, "30 evaluations")
+    wait_for(lambda: evaluations_logged(c.out) >= 15, 60, "15 evaluations")
     victim.terminate()
     assert victim.wait(timeout=30) == 143
     summary = c.finish()
@@ -119,7 +119,7 @@ def test_a_worker_stopped_by_sigterm_says_so_and_its_genome_is_charged_nothing(c
     assert left and {e["worker"] for e in left} == {"w0"}
     assert not [e for e in rows if e["type"] == "requeue" and e["why"] == "worker gone"]
     assert summary["workers_left"] == 1 and summary["workers_lost"] == 0
-    assert summary["evaluations"] >= 150
+    assert summary["evaluations"] >= 60
     assert read_checkpoint(c.out)["job_failures"] == {}
 
 

@@ -487,7 +487,7 @@ def _claim_together(keys: Keys, endpoint: str, worker_id: str) -> tuple[list, li
 
 
 def test_of_two_workers_started_together_with_one_id_exactly_one_keeps_it(monkeypatch):
-    monkeypatch.setattr(worker_service, "ID_FREE_WAIT_S", 3.0)
+    monkeypatch.setattr(worker_service, "ID_FREE_WAIT_S", 1.5)  # how long the refused one tries
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     with open_session(session_config("peer", [endpoint], [])):
         for round_ in range(4):
@@ -496,17 +496,24 @@ def test_of_two_workers_started_together_with_one_id_exactly_one_keeps_it(monkey
             assert "worker id 'twin' is in use" in refused[0]
 
 
-def test_a_worker_id_is_gone_only_when_the_last_process_holding_it_is():
-    members = Members()
+def test_an_id_is_held_by_its_oldest_claim_and_a_replacement_takes_it_over():
+    told: list[tuple[str, str]] = []
+    members = Members(lambda kind, worker: told.append((kind, worker)))
     keys = Keys("m")
-    assert members.update(keys.worker("w", "c1"), alive=True) == "w"  # joined
-    assert members.update(keys.worker("w", "c2"), alive=True) is None  # a twin: still w
-    assert members.update(keys.worker("v", "c3"), alive=True) == "v"
-    assert len(members) == 2
-    assert members.update(keys.worker("w", "c2"), alive=False) is None  # the twin left
-    assert members.update(keys.worker("w", "c1"), alive=False) == "w"  # gone
-    assert members.update(keys.worker("w", "c1"), alive=False) is None  # told twice
-    assert len(members) == 1
+    members.update(keys.worker("w", "c1"), alive=True)
+    members.update(keys.worker("w", "c2"), alive=True)  # a twin, refused: nothing to tell
+    members.update(keys.worker("w", "c2"), alive=False)
+    members.update(keys.worker("v", "c3"), alive=True)
+    assert told == [("joined", "w"), ("joined", "v")] and len(members) == 2
+    told.clear()
+    # a replacement started before the old one stopped: the old one's going is heard
+    members.update(keys.worker("w", "c4"), alive=True)
+    members.update(keys.worker("w", "c1"), alive=False)
+    assert told == [("gone", "w"), ("joined", "w")]
+    told.clear()
+    members.update(keys.worker("w", "c4"), alive=False)
+    members.update(keys.worker("w", "c4"), alive=False)  # told twice
+    assert told == [("gone", "w")] and len(members) == 1
 
 
 def test_a_twin_refused_mid_run_costs_the_worker_holding_the_id_nothing(tmp_path, monkeypatch):

@@ -183,6 +183,7 @@ class Worker:
         self._token = token
         self._task: Task | None = None
         self._spec: dict[str, Any] | None = None
+        self._unsent: list[Result] = []  # results finished, not yet sent
 
     @property
     def joined(self) -> bool:
@@ -284,6 +285,8 @@ class Worker:
         against it: only a worker lost without a word may have been killed by its genome."""
         if self._task is None:  # never joined: no job of this run can be out with it
             return
+        if self._unsent:  # finished before the stop: the master need not give them out again
+            self._send_unsent()
         payload = encode("leaving", self.keys.run_id, {"worker": self.worker_id})
         replies = self.session.get(self.keys.failure, payload=payload, timeout=LEAVING_WAIT_S)
         if self._receive(replies, frozenset({"ack"})) is None:
@@ -351,21 +354,20 @@ class Worker:
             last = bool(max_jobs) and self.stats.jobs + len(jobs) >= max_jobs
             if self.prefetch and not last:
                 prefetched = self._request(self.keys.next, self._hello(max_jobs, len(jobs)))
-            done: list[Result] = []
             since = time.perf_counter()
             for i, job in enumerate(jobs):
                 if len(self.stats.waits) < WAIT_SAMPLES:
                     self.stats.waits.append(waited if i == 0 else 0.0)
                 result = self._evaluate(job)
                 if result is not None:
-                    done.append(result)
+                    self._unsent.append(result)
                 # a batch's results go in one message; one that outlasts a batch's worth of
                 # time does not hold back what is finished
-                if done and time.perf_counter() - since >= BATCH_S:
-                    self._send(done)
-                    done, since = [], time.perf_counter()
-            if done:
-                self._send(done)
+                if self._unsent and time.perf_counter() - since >= BATCH_S:
+                    self._send_unsent()
+                    since = time.perf_counter()
+            if self._unsent:
+                self._send_unsent()
             idle_since = time.perf_counter()
             if last:
                 self.ended = "max_jobs"
@@ -413,6 +415,10 @@ class Worker:
         payload = encode("failure", self.keys.run_id, body)
         if self._ask(self.keys.failure, frozenset({"ack"}), payload) is None:
             log.warning("the master did not acknowledge the failure report")
+
+    def _send_unsent(self) -> None:
+        results, self._unsent = self._unsent, []
+        self._send(results)
 
     def _send(self, results: list[Result]) -> None:
         payload = encode("results", self.keys.run_id, results_to_wire(results))

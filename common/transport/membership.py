@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -34,29 +35,39 @@ def token_owner(key: str) -> tuple[str, str]:
 
 
 class Members:
-    """The worker ids that hold at least one token. A worker id is gone when its last claim
-    goes: a twin that is refused after declaring (see :func:`claim_worker_id`) must not make
-    the master requeue the jobs of the worker that keeps the id. Thread-safe: liveliness
-    callbacks run on Zenoh's threads."""
+    """The worker ids that hold a liveliness token, each held by its oldest live claim.
 
-    def __init__(self) -> None:
-        self._claims: dict[str, set[str]] = {}
+    ``notify(kind, worker_id)`` hears "joined" when an id gains a holder and "gone" when its
+    holder's token goes, then "joined" again if a later claim of the id is still there: a
+    replacement started before the old worker stopped takes the id over, and the old one's
+    jobs go out again. A twin refused after declaring (see :func:`claim_worker_id`) is never
+    the holder while the holder lives, so it costs the holder nothing. ``notify`` is called
+    under the lock, so what it is told is in the order the tokens came and went. Thread-safe:
+    liveliness callbacks run on Zenoh's threads."""
+
+    def __init__(self, notify: Callable[[str, str], None] | None = None) -> None:
+        self._claims: dict[str, list[str]] = {}  # worker id -> its live claims, oldest first
+        self._notify = notify if notify is not None else (lambda kind, worker_id: None)
         self._lock = threading.Lock()
 
-    def update(self, key: str, alive: bool) -> str | None:
-        """Count a token put (``alive``) or deleted; the worker id if that made it join or go,
-        None if another claim of the id still holds it (or still held it already)."""
+    def update(self, key: str, alive: bool) -> None:
+        """Count a token put (``alive``) or deleted, and tell what that changed."""
         worker_id, claim = token_owner(key)
         with self._lock:
-            claims = self._claims.setdefault(worker_id, set())
-            before = bool(claims)
-            if alive:
-                claims.add(claim)
-            else:
-                claims.discard(claim)
+            claims = self._claims.setdefault(worker_id, [])
+            holder = claims[0] if claims else None
+            if alive and claim not in claims:
+                claims.append(claim)
+            elif not alive and claim in claims:
+                claims.remove(claim)
+            now = claims[0] if claims else None
             if not claims:
                 del self._claims[worker_id]
-            return worker_id if before != bool(claims) else None
+            if now != holder:
+                if holder is not None:
+                    self._notify("gone", worker_id)
+                if now is not None:
+                    self._notify("joined", worker_id)
 
     def __len__(self) -> int:
         with self._lock:
