@@ -325,6 +325,16 @@ def test_tasks_are_grouped_and_different_setups_are_never_pooled():
     mixed = [*runs, RunCosts("q4", shaping_table(4, lin, config={"population": 80}))]
     labels = [g.label for g in group_tasks(mixed)]
     assert "quadruped (population=80, preset=medium)" in labels
+    # a key a run lacks (set up before the key existed) counts at its default, which is how
+    # that run behaved; another value of it is another setup
+    older = [RunCosts("q1", shaping_table(1, lin)), RunCosts("q5", shaping_table(5, lin))]
+    older[1].table["config"]["on_failure"] = "stop"
+    (pooled,) = group_tasks(older)
+    assert [r.name for r in pooled.runs] == ["q1", "q5"] and pooled.notes == []
+    discard = RunCosts("q6", shaping_table(6, lin, config={"on_failure": "discard"}))
+    assert [g.label for g in group_tasks([*older, discard])] == [
+        "quadruped (on_failure=stop)", "quadruped (on_failure=discard)",
+    ]  # fmt: skip
     with pytest.raises(BadInput, match=r"quadruped \(preset=medium\): seed 1, stopping both given "
                                        r"twice \(q1 and q9\)"):  # fmt: skip
         group_tasks([*runs, RunCosts("q9", shaping_table(1, lin))])

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.task import load_task_class
 from evo_iupg.master.analysis.formatting import counted, poly_text, sci
 from evo_iupg.master.analysis.generations import DepthResult, write_fig7_tables
 from evo_iupg.master.analysis.saveable import saveable_lines
@@ -87,9 +88,20 @@ def task_label(task: str, objectives: str | None) -> str:
 
 def _shaping_setup(table: dict[str, Any]) -> dict[str, Any]:
     """What runs pooled into one task must agree on: all but seed, stopping and the keys that
-    never change a run's decisions."""
-    config = {k: v for k, v in table["config"].items() if k not in IGNORED_KEYS}
-    return {"preset": table["preset"], **config}
+    never change a run's decisions. A key the run's config lacks counts at its default: the
+    run was set up before the key existed, and a new key's default is the behaviour it had
+    (``on_failure`` = stop, say), so it does not split a campaign's older runs off."""
+    config = {**_defaults(str(table["task"])), **table["config"]}
+    return {"preset": table["preset"], **{k: v for k, v in config.items() if k not in IGNORED_KEYS}}
+
+
+def _defaults(task: str) -> dict[str, Any]:
+    """Every config key of ``task`` at its default; none when the task cannot be loaded here
+    (its runs then compare by the keys they hold)."""
+    try:
+        return {k: f.default for k, f in load_task_class(task).config_fields().items()}
+    except BadInput:
+        return {}
 
 
 def _value_text(value: Any) -> str:
