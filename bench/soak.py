@@ -882,6 +882,7 @@ def analyse(soak: Soak, master_rc: int | None, wall: float, cpu: dict[str, float
                 "void_stops",
                 "dropped_results",
                 "workers_lost",
+                "workers_left",
                 "lease_expired",
                 "workers_seen",
                 "jobs_sent",
