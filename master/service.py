@@ -525,9 +525,17 @@ class MasterService:
         if worker in self.gone:  # gone before it could say so (no ack came back to it)
             return
         self.leaving.add(worker)
-        for entry in [e for e in self.parked if e[2] == worker]:
-            self.parked.remove(entry)
-            entry[1].drop()
+        self._drop_parked(worker)
+
+    def _drop_parked(self, worker: str) -> None:
+        """Finish ``worker``'s parked job requests unanswered: jobs for them would reach no one."""
+        kept = deque()
+        for entry in self.parked:
+            if entry[2] == worker:
+                entry[1].drop()
+            else:
+                kept.append(entry)
+        self.parked = kept
 
     def _count_failure(self, genome_id: int, job_id: int, worker: str, error: str) -> None:
         """One more failed evaluation of ``genome_id`` (by genome: its retries are its own
@@ -581,8 +589,7 @@ class MasterService:
             ),
             None,
         )
-        # its parked requests would hand jobs to nobody
-        self.parked = deque(entry for entry in self.parked if entry[2] != worker)
+        self._drop_parked(worker)
         lost = [jid for jid, f in self.in_flight.items() if f.worker == worker]
         stopped = worker in self.leaving  # it said it was stopped: its genome did nothing
         self.leaving.discard(worker)
