@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import re
 import shutil
-import signal
 import sys
 import warnings
 from pathlib import Path
@@ -35,17 +34,18 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 
 
-def _sigterm_interrupts() -> None:
+def _stop_signals_interrupt() -> None:
     from evo_iupg.master.run import StopRequest
 
-    StopRequest.interrupt_on_sigterm()
+    StopRequest.interrupt_on_stop_signals()
 
 
 def _interrupted() -> int:
-    """130 after Ctrl-C, 143 after SIGTERM: 128 + the signal, as a shell would report it."""
+    """130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP: 128 + the signal, as a shell
+    would report it."""
     run = sys.modules.get("evo_iupg.master.run")
     received = getattr(getattr(run, "StopRequest", None), "received", None)
-    return 128 + signal.SIGTERM if received == signal.SIGTERM else EXIT_INTERRUPTED
+    return 128 + received if received else EXIT_INTERRUPTED
 
 
 FORCED = "interrupted again: stopped at once; the last checkpoint is kept"
@@ -210,7 +210,7 @@ def run(
     quiet: QuietOpt = False,
 ) -> None:
     """Run one experiment on this machine (or continue one with --resume)."""
-    _sigterm_interrupts()
+    _stop_signals_interrupt()
     from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial
 
     if deterministic and workers:
@@ -297,7 +297,7 @@ def campaign(
     quiet: QuietOpt = False,
 ) -> None:
     """Run every run of a plan into one campaign directory; run it again to resume."""
-    _sigterm_interrupts()
+    _stop_signals_interrupt()
     from evo_iupg.master.campaign import Serving, default_out_dir, read_plan, run_campaign
 
     distributed = bool(listen or connect or zenoh_config is not None)
@@ -357,7 +357,7 @@ def master(
     quiet: QuietOpt = False,
 ) -> None:
     """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
-    _sigterm_interrupts()
+    _stop_signals_interrupt()
     from evo_iupg.common.transport.session import Keys, session_config
     from evo_iupg.master.run import default_out_dir, resolve_spec
     from evo_iupg.master.service import MasterService
@@ -432,7 +432,7 @@ def worker(
         level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s"
     )
     _keeps_no_run()
-    _sigterm_interrupts()  # docker stop or systemd: the worker says what it did, as on Ctrl-C
+    _stop_signals_interrupt()  # docker stop or systemd: the worker says what it did, as on Ctrl-C
     if campaign is not None and run_id is not None:
         raise BadInput("give --run-id (one run) or --campaign (its runs in turn), not both")
     config = session_config(

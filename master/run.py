@@ -17,6 +17,7 @@ from evo_iupg.common.core.errors import BadInput, ForcedStop, RunFailed, debuggi
 from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
+from evo_iupg.common.core.signals import stop_signals
 from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
 from evo_iupg.common.transport.wire import GENOME_ENCODING_ADVICE, genome_as_sent
 from evo_iupg.master.crowding import DeterministicCrowding
@@ -90,7 +91,8 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
 
 
 class StopRequest:
-    """While active, Ctrl-C and SIGTERM only set :attr:`requested`; the run's loop reads it
+    """While active, a stop signal (:func:`stop_signals`: Ctrl-C, SIGTERM, SIGHUP) only sets
+    :attr:`requested`; the run's loop reads it
     between steps, so the checkpoint written on the way out is never of a state torn in the
     middle of a tell. A second signal raises :class:`ForcedStop`. Outside the main thread,
     where signals cannot be caught, it does nothing."""
@@ -107,7 +109,7 @@ class StopRequest:
 
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in stop_signals():
                 self._previous[signum] = signal.signal(signum, self._on_signal)
         return self
 
@@ -124,15 +126,16 @@ class StopRequest:
         self.requested = True
 
     @staticmethod
-    def interrupt_on_sigterm() -> None:
-        """Outside a run's loop, SIGTERM (docker stop, the end of a batch job, systemd) stops
-        the command as Ctrl-C does: checkpoint, summary and best genome written, and the run
-        resumes with --resume."""
+    def interrupt_on_stop_signals() -> None:
+        """Outside a run's loop, SIGTERM and SIGHUP stop the command as Ctrl-C does:
+        checkpoint, summary and best genome written, and the run resumes with --resume."""
         if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)
+            for signum in stop_signals():
+                if signum != signal.SIGINT:
+                    signal.signal(signum, _as_ctrl_c)
 
 
-def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
+def _as_ctrl_c(signum: int, frame: Any) -> None:
     StopRequest.received = signum
     raise KeyboardInterrupt
 

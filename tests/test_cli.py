@@ -222,6 +222,41 @@ def test_a_worker_no_master_answers_for_says_so_and_a_stopped_one_says_what_it_d
     assert out.startswith("worker ") and ": 0 jobs" in out, out
 
 
+def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
+    import signal
+    import time
+
+    from cli_runner import wait_for
+    from evo_iupg.common.transport.session import open_session, session_config
+
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    worker = [*command("evo-worker"), "--run-id", "hup", "--connect", endpoint]
+    asked = []
+    with open_session(session_config("peer", [endpoint], [])) as site:
+        asks = site.declare_queryable("evo/hup/config", lambda query: asked.append(1))
+        try:
+            for nohup in (False, True):
+                asked.clear()
+                ignore = (lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN)) if nohup else None
+                proc = subprocess.Popen(worker, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True, preexec_fn=ignore)  # fmt: skip
+                try:
+                    wait_for(lambda: bool(asked), 30, "the worker's request for its run")
+                    proc.send_signal(signal.SIGHUP)
+                    if nohup:
+                        time.sleep(1.0)
+                        assert proc.poll() is None, "a hang-up ended a worker under nohup"
+                        proc.terminate()
+                    out, err = proc.communicate(timeout=30)
+                finally:
+                    proc.kill()
+                assert proc.returncode == (143 if nohup else 129), err
+                assert err.strip() == "evo-worker: interrupted", err
+                assert out.startswith("worker ") and ": 0 jobs" in out, out
+        finally:
+            asks.undeclare()
+
+
 def test_resume_refuses_flags_that_would_configure_the_run_differently(tmp_path):
     run_dir = tmp_path / "run"
     res = evo(

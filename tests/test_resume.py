@@ -189,3 +189,43 @@ def test_a_run_made_before_a_config_key_existed_resumes_with_its_default(tmp_pat
     assert again.config["on_failure"] == PARETO_FIELDS["on_failure"].default == "stop"
     assert not discards_failed_genomes(again)
     assert {k: again.config[k] for k in old} == old
+
+
+@pytest.fixture
+def hang_up_restored():
+    """This process's SIGHUP disposition and the stop record, as they were before the test."""
+    from evo_iupg.master.run import StopRequest
+
+    before = signal.getsignal(signal.SIGHUP)
+    yield
+    signal.signal(signal.SIGHUP, before)
+    StopRequest.received, StopRequest.forced = None, False
+
+
+def test_a_hang_up_asks_a_run_to_stop_as_ctrl_c_does(hang_up_restored):
+    # a dropped ssh session: the master checkpoints and stops instead of dying mid-write
+    import os
+
+    from evo_iupg.master.run import StopRequest
+
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    with StopRequest() as stop:
+        os.kill(os.getpid(), signal.SIGHUP)
+        deadline = time.monotonic() + 5
+        while not stop.requested and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert stop.requested and StopRequest.received == signal.SIGHUP
+    assert signal.getsignal(signal.SIGHUP) == signal.SIG_DFL  # given back on the way out
+
+
+def test_under_nohup_a_hang_up_is_still_ignored(hang_up_restored):
+    import os
+
+    from evo_iupg.master.run import StopRequest
+
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)  # what nohup leaves a process
+    with StopRequest() as stop:
+        assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGHUP)  # would end this test process if not ignored
+        time.sleep(0.2)
+        assert not stop.requested and StopRequest.received is None

@@ -17,6 +17,7 @@ import threading
 import time
 
 import zenoh
+from evo_iupg.common.core.signals import stop_signals
 from evo_iupg.common.transport.session import NO_LINK_ADVICE, Patience, open_session
 
 log = logging.getLogger("evo.router")
@@ -29,13 +30,13 @@ def links_up(session: zenoh.Session) -> int:
 
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None) -> float:
-    """Route until ``stop`` is set or SIGINT/SIGTERM arrives; returns the seconds it served.
-    Says when its link to the master's side comes up and goes, and when it has none for a
-    while."""
+    """Route until ``stop`` is set or a stop signal arrives (:func:`stop_signals`); returns
+    the seconds it served. Says when its link to the master's side comes up and goes, and
+    when it has none for a while."""
     stop = stop or threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in stop_signals():
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
     started = time.monotonic()
     upward = ", ".join(json.loads(config.get_json("connect/endpoints")))
