@@ -197,7 +197,7 @@ def test_a_hand_made_grasp_closes_on_the_object_and_scores_g():
         touching, _ = sense(task.sim.cid, task._robot, task._object, task._layout)
         assert len(touching) >= 4, (env, touching)  # fingers are on the object at the end
     task.close()
-    assert min(held) > 0.4, held  # measured 0.62-0.79 over 100 steps (0.98 once closed)
+    assert min(held) > 0.4, held  # measured 0.69-0.79 over 100 steps (0.83-0.98 once closed)
 
 
 def test_random_hands_barely_see_the_object():
