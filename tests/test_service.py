@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -459,10 +460,12 @@ def test_a_second_worker_with_the_id_of_a_live_one_is_refused(tmp_path, monkeypa
         Worker(keys, session_config("client", [], [endpoint]), "twin").close()
 
 
-def _claim_together(keys: Keys, endpoint: str, worker_id: str) -> tuple[list, list[str]]:
-    """Two workers of one id on sessions opened first, claiming it at one moment: the kept
-    workers (closed) and the refusals."""
-    sessions = [open_session(session_config("client", [], [endpoint])) for _ in "ab"]
+def _claim_together(
+    keys: Keys, endpoints: tuple[str, str], worker_id: str
+) -> tuple[list, list[str]]:
+    """Two workers of one id on sessions opened first (one linked to each endpoint), claiming
+    it at one moment: the kept workers (closed) and the refusals."""
+    sessions = [open_session(session_config("client", [], [e])) for e in endpoints]
     start = threading.Barrier(2, timeout=20)
     kept: list[Worker] = []
     refused: list[str] = []
@@ -486,12 +489,20 @@ def _claim_together(keys: Keys, endpoint: str, worker_id: str) -> tuple[list, li
     return kept, refused
 
 
-def test_of_two_workers_started_together_with_one_id_exactly_one_keeps_it(monkeypatch):
+@pytest.mark.parametrize("route", ["one router", "two routers"])
+def test_of_two_workers_started_together_with_one_id_exactly_one_keeps_it(monkeypatch, route):
+    # two routers: one twin on the master's own, the other on a site router linked to it
     monkeypatch.setattr(worker_service, "ID_FREE_WAIT_S", 1.5)  # how long the refused one tries
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    with open_session(session_config("peer", [endpoint], [])):
+    site = f"tcp/127.0.0.1:{free_loopback_port()}"
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(open_session(session_config("peer", [endpoint], [])))
+        endpoints = (endpoint, endpoint)
+        if route == "two routers":
+            stack.enter_context(open_session(session_config("router", [site], [endpoint])))
+            endpoints = (endpoint, site)
         for round_ in range(4):
-            kept, refused = _claim_together(Keys("race"), endpoint, "twin")
+            kept, refused = _claim_together(Keys("race"), endpoints, "twin")
             assert len(kept) == 1 and len(refused) == 1, (round_, refused)
             assert "worker id 'twin' is in use" in refused[0]
 
