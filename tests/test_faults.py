@@ -87,7 +87,9 @@ def cluster_factory(tmp_path):
         c.close()
 
 
-BUDGET = ["budget.evaluations=150", "checkpoint_s=1", "steps_per_env=100", "thresholds=0.9,0.9,0.9"]
+EVALUATIONS = 100  # each test's faults come within its first 60
+BUDGET = [f"budget.evaluations={EVALUATIONS}", "checkpoint_s=1", "steps_per_env=100",
+          "thresholds=0.9,0.9,0.9"]  # fmt: skip
 
 
 def test_sigkill_of_a_worker_requeues_its_job(cluster_factory):
@@ -98,7 +100,7 @@ def test_sigkill_of_a_worker_requeues_its_job(cluster_factory):
     wait_for(lambda: evaluations_logged(c.out) >= 30, 60, "30 evaluations")
     victim.kill()
     summary = c.finish()
-    assert summary["evaluations"] >= 150
+    assert summary["evaluations"] >= EVALUATIONS
     assert summary["requeued_jobs"] >= 1 and summary["workers_lost"] >= 1
     assert summary["workers_left"] == 0  # killed without a word: it cannot have said so
 
@@ -131,7 +133,7 @@ def test_a_hung_worker_is_detected_by_its_lease(cluster_factory):
     wait_for(lambda: evaluations_logged(c.out) >= 30, 60, "30 evaluations")
     os.kill(victim.pid, signal.SIGSTOP)
     summary = c.finish()
-    assert summary["evaluations"] >= 150
+    assert summary["evaluations"] >= EVALUATIONS
     assert summary["lease_expired"] >= 1 and summary["requeued_jobs"] >= 1
 
 
@@ -149,7 +151,7 @@ def test_sigkill_of_the_master_then_resume(cluster_factory):
     out_then = {jid: (job.attempt, job.genome_id) for jid, job in state["search"].jobs.items()}
     c.start_master(resume=True)
     summary = c.finish()
-    assert summary["evaluations"] >= 150
+    assert summary["evaluations"] >= EVALUATIONS
     rows = [json.loads(e) for e in (c.out / "events.jsonl").read_text().splitlines()]
     resumed = [e for e in rows if e["type"] == "resume"]
     assert len(resumed) == 1 and 0 < resumed[0]["evaluations"] <= before
