@@ -237,9 +237,12 @@ def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
         try:
             for nohup in (False, True):
                 asked.clear()
-                ignore = (lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN)) if nohup else None
-                proc = subprocess.Popen(worker, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True, preexec_fn=ignore)  # fmt: skip
+                # whatever this process does with SIGHUP (a suite itself run under nohup
+                # ignores it, and children inherit that): the default, or ignored by nohup
+                wrap = ["nohup"] if nohup else ["env", "--default-signal=HUP"]
+                proc = subprocess.Popen([*wrap, *worker], stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True)  # fmt: skip
                 try:
                     wait_for(lambda: bool(asked), 30, "the worker's request for its run")
                     proc.send_signal(signal.SIGHUP)
