@@ -93,8 +93,9 @@ def spec_from_run_dir(run_dir: Path) -> RunSpec:
 class StopRequest:
     """While active, a stop signal (:func:`stop_signals`: Ctrl-C, SIGTERM, SIGHUP) only sets
     :attr:`requested`; the run's loop reads it between steps, so the checkpoint written on the
-    way out is never of a state torn in the middle of a tell. A second signal raises :class:`ForcedStop`. Outside the main thread,
-    where signals cannot be caught, it does nothing."""
+    way out is never of a state torn in the middle of a tell. A second signal raises
+    :class:`ForcedStop`. Outside the main thread, where signals cannot be caught, it does
+    nothing."""
 
     #: the signal that last asked this process to stop, if any (the command's exit code is
     #: 128 + it, as a shell reports a process the signal ended)
