@@ -260,6 +260,38 @@ def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
             asks.undeclare()
 
 
+@pytest.mark.parametrize("nohup", [False, True], ids=["hung-up", "under-nohup"])
+def test_a_router_stops_on_a_hang_up_unless_under_nohup(nohup):
+    import signal
+    import socket
+    import time
+
+    from cli_runner import wait_for
+
+    port = free_loopback_port()
+    wrap = ["nohup"] if nohup else ["env", "--default-signal=HUP"]
+    router = [*wrap, *command("evo-router"), "--listen", f"tcp/127.0.0.1:{port}"]
+    proc = subprocess.Popen(router, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+    def listening() -> bool:
+        with socket.socket() as s:
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    try:
+        wait_for(listening, 30, "the router's listener")
+        proc.send_signal(signal.SIGHUP)
+        if nohup:
+            time.sleep(1.0)
+            assert proc.poll() is None, "a hang-up ended a router under nohup"
+            proc.terminate()
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert out.startswith("router: served"), (out, err)
+
+
 def test_resume_refuses_flags_that_would_configure_the_run_differently(tmp_path):
     run_dir = tmp_path / "run"
     res = evo(
