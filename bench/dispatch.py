@@ -10,6 +10,8 @@
     python bench/dispatch.py --scale 2 --kinds trivial --stopping both --split
         # ... where the master's main thread spends its CPU per job, and each worker's CPU
         # per job after its start-up
+    python bench/dispatch.py --scale 2 --kinds narrow --stopping both --split
+        # ... the same with a small front (the trivial task's is nearly its whole population)
 """
 
 from __future__ import annotations
@@ -185,6 +187,7 @@ def scale(
     print("|---|---|---|---|---|---|---|---|---|---|")
     for kind, task, sets in (
         ("trivial (pop 200)", "trivial:TrivialTask", trivial_sets),
+        ("narrow (trivial, small front, pop 200)", "trivial:NarrowTrivialTask", trivial_sets),
         ("symreg tiny (pop 40)", "symreg", symreg_sets),
     ):
         if kind.split()[0] not in kinds:
@@ -235,8 +238,9 @@ def main() -> None:
         help="the runs' stopping (default none: every job also replays every order)",
     )
     ap.add_argument(
-        "--kinds", nargs="+", default=["trivial", "symreg"], choices=["trivial", "symreg"],
-        help="with --scale: which jobs",
+        "--kinds", nargs="+", default=["trivial", "symreg"],
+        choices=["trivial", "narrow", "symreg"],
+        help="with --scale: which jobs (narrow: the trivial task with a small front)",
     )  # fmt: skip
     ap.add_argument(
         "--split", action="store_true",

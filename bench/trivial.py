@@ -37,3 +37,23 @@ class TrivialTask(Task):
     def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
         for _ in range(self.steps_per_env):
             yield (float(genome[0]), float(genome[1]) * (1.0 - float(genome[0])))
+
+
+class NarrowTrivialTask(TrivialTask):
+    """The trivial task with a front of a few members: both objectives are one value, peaked
+    inside the box (no ties at its clipped edges), and every gene mutates (no child is its
+    parent's clone, which would tie with it and join the front). So the best genome so far
+    makes the front, and every other child is dominated and overwrites a dominated slot.
+    Fronts stay small like that in symreg and the robot tasks, where :class:`TrivialTask`'s
+    front, nearly the whole population, makes nearly every child overwrite a front member
+    (the GA's worst case)."""
+
+    name: ClassVar[str] = "trivial-narrow"
+    presets: ClassVar[dict[str, dict[str, Any]]] = {
+        name: {**preset, "mutation_rate": 1.0} for name, preset in TrivialTask.presets.items()
+    }
+
+    def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
+        value = 1.0 - abs(float(genome[0]) - 0.5) - abs(float(genome[1]) - 0.5)
+        for _ in range(self.steps_per_env):
+            yield (value, value)
