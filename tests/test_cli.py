@@ -222,11 +222,33 @@ def test_a_worker_no_master_answers_for_says_so_and_a_stopped_one_says_what_it_d
     assert out.startswith("worker ") and ": 0 jobs" in out, out
 
 
-def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
+def _hang_up(args: list[str], nohup: bool, ready, what: str) -> tuple[int, str, str]:
+    """Start ``args``, hang up on it once ``ready()``; under nohup check that it lives on,
+    then stop it with SIGTERM. Its exit code, stdout and stderr."""
     import signal
     import time
 
     from cli_runner import wait_for
+
+    # whatever this process does with SIGHUP (a suite itself run under nohup ignores it, and
+    # children inherit that): the default, or ignored by nohup
+    wrap = ["nohup"] if nohup else ["env", "--default-signal=HUP"]
+    proc = subprocess.Popen([*wrap, *args], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        wait_for(ready, 30, what)
+        proc.send_signal(signal.SIGHUP)
+        if nohup:
+            time.sleep(1.0)
+            assert proc.poll() is None, f"a hang-up ended {args[0]} under nohup"
+            proc.terminate()
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    return proc.returncode, out, err
+
+
+def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
     from evo_iupg.common.transport.session import open_session, session_config
 
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -237,23 +259,10 @@ def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
         try:
             for nohup in (False, True):
                 asked.clear()
-                # whatever this process does with SIGHUP (a suite itself run under nohup
-                # ignores it, and children inherit that): the default, or ignored by nohup
-                wrap = ["nohup"] if nohup else ["env", "--default-signal=HUP"]
-                proc = subprocess.Popen([*wrap, *worker], stdin=subprocess.DEVNULL,
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True)  # fmt: skip
-                try:
-                    wait_for(lambda: bool(asked), 30, "the worker's request for its run")
-                    proc.send_signal(signal.SIGHUP)
-                    if nohup:
-                        time.sleep(1.0)
-                        assert proc.poll() is None, "a hang-up ended a worker under nohup"
-                        proc.terminate()
-                    out, err = proc.communicate(timeout=30)
-                finally:
-                    proc.kill()
-                assert proc.returncode == (143 if nohup else 129), err
+                code, out, err = _hang_up(
+                    worker, nohup, lambda: bool(asked), "the worker's request for its run"
+                )
+                assert code == (143 if nohup else 129), err
                 assert err.strip() == "evo-worker: interrupted", err
                 assert out.startswith("worker ") and ": 0 jobs" in out, out
         finally:
@@ -262,33 +271,17 @@ def test_a_hung_up_worker_stops_as_on_ctrl_c_and_one_under_nohup_works_on():
 
 @pytest.mark.parametrize("nohup", [False, True], ids=["hung-up", "under-nohup"])
 def test_a_router_stops_on_a_hang_up_unless_under_nohup(nohup):
-    import signal
     import socket
-    import time
-
-    from cli_runner import wait_for
 
     port = free_loopback_port()
-    wrap = ["nohup"] if nohup else ["env", "--default-signal=HUP"]
-    router = [*wrap, *command("evo-router"), "--listen", f"tcp/127.0.0.1:{port}"]
-    proc = subprocess.Popen(router, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    router = [*command("evo-router"), "--listen", f"tcp/127.0.0.1:{port}"]
 
     def listening() -> bool:
         with socket.socket() as s:
             return s.connect_ex(("127.0.0.1", port)) == 0
 
-    try:
-        wait_for(listening, 30, "the router's listener")
-        proc.send_signal(signal.SIGHUP)
-        if nohup:
-            time.sleep(1.0)
-            assert proc.poll() is None, "a hang-up ended a router under nohup"
-            proc.terminate()
-        out, err = proc.communicate(timeout=30)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    code, out, err = _hang_up(router, nohup, listening, "the router's listener")
+    assert code == 0, err
     assert out.startswith("router: served"), (out, err)
 
 
