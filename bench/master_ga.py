@@ -36,6 +36,7 @@ def per_job_us(population: int, jobs: int, stopping: str) -> dict[str, float]:
     task, search = build(spec)
     ask_s = tell_s = 0.0
     fronts = []
+    shrinks = children = 0  # children that overwrote a front member: no dominated slot left
     while not search.done:
         t0 = time.perf_counter()
         job = search.ask()
@@ -44,8 +45,10 @@ def per_job_us(population: int, jobs: int, stopping: str) -> dict[str, float]:
         result = evaluate(task, job, spec.seed, spec.stopping)
         t2 = time.perf_counter()
         search.tell(result)
-        search.drain_events()  # the serial driver writes them; here they are dropped
+        events = search.drain_events()  # the serial driver writes them; here they are counted
         t3 = time.perf_counter()
+        shrinks += sum(e["type"] == "front_shrink" for e in events)
+        children += job.kind == "child"
         ask_s += t1 - t0
         tell_s += t3 - t2
         fronts.append(len(search.front))
@@ -54,6 +57,7 @@ def per_job_us(population: int, jobs: int, stopping: str) -> dict[str, float]:
         "ask_us": 1e6 * ask_s / n,
         "tell_us": 1e6 * tell_s / n,
         "mean_front": statistics.fmean(fronts),
+        "over_front": f"{shrinks} of {children}",
         "history": search.front_history_sha256[:12],
     }
 
@@ -65,14 +69,18 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--stopping", default="both")
     a = ap.parse_args()
-    print("| population | mean front | ask us/job | tell us/job | front history |")
-    print("|---|---|---|---|---|")
+    print(
+        "| population | mean front | children overwriting a front member | ask us/job | "
+        "tell us/job | front history |"
+    )
+    print("|---|---|---|---|---|---|")
     for pop in a.population:
         runs = [per_job_us(pop, a.jobs, a.stopping) for _ in range(a.repeats)]
         asks = sorted(r["ask_us"] for r in runs)
         tells = sorted(r["tell_us"] for r in runs)
         print(
-            f"| {pop} | {runs[0]['mean_front']:.0f} | {asks[0]:.0f}-{asks[-1]:.0f} | "
+            f"| {pop} | {runs[0]['mean_front']:.0f} | {runs[0]['over_front']} | "
+            f"{asks[0]:.0f}-{asks[-1]:.0f} | "
             f"{tells[0]:.0f}-{tells[-1]:.0f} | {runs[0]['history']} |",
             flush=True,
         )
