@@ -133,7 +133,7 @@ def read_plan(path: Path) -> Plan:
         raise BadInput(f"{path}: cannot read the plan ({exc.strerror or exc})") from None
     try:
         data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BadInput(f"{path}: malformed plan: {first}") from None
     runs = expand_plan(data, str(path))

@@ -560,17 +560,7 @@ def report(
     the cost per generation with and without stopping over seeds, fits, intervals, hashes."""
     import shlex
 
-    from evo_iupg.master.analysis.costs import is_cost_source, is_run_dir
-    from evo_iupg.master.analysis.generations import write_fig7
-    from evo_iupg.master.analysis.shaping import (
-        MIN_RUNS_AT_K,
-        CurveRuns,
-        write_campaign_report,
-        write_runs_report,
-    )
-    from evo_iupg.master.analysis.sources import is_campaign_dir
-    from evo_iupg.master.report import write_report
-    from evo_iupg.master.rundir import EVENTS
+    from evo_iupg.master.analysis.shaping import MIN_RUNS_AT_K, CurveRuns
 
     if min_runs is not None and min_runs < 1:
         raise BadInput(f"--min-runs {min_runs}: expected a whole number >= 1")
@@ -582,6 +572,37 @@ def report(
         + (["--out", str(out)] if out is not None else [])
     )
     curve_runs = CurveRuns(MIN_RUNS_AT_K if min_runs is None else min_runs, successful_only)
+    try:
+        fig7_results = _write_reports(run_dirs, out, command, depth, curve_runs)
+    except BadInput:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        # the report reads nothing but these files: a field of the wrong type or missing
+        if debugging():
+            raise
+        where = ", ".join(map(str, run_dirs))
+        raise BadInput(f"{where}: malformed run data ({one_line(exc)})") from None
+    bad = [f"depth {r.depth} seed {p.seed}" for r in fig7_results for p in r.mismatches]
+    if bad:
+        print(
+            f"evo: exactness check failed: front_history_sha256 differs with and without "
+            f"stopping for {', '.join(bad)}",
+            file=sys.stderr,
+        )
+        raise typer.Exit(1)
+
+
+def _write_reports(
+    run_dirs: list[Path], out: Path | None, command: str, depth: int | None, curve_runs: Any
+) -> list[Any]:
+    """Write what ``evo report`` writes for ``run_dirs``; the Fig. 7 results it checked."""
+    from evo_iupg.master.analysis.costs import is_cost_source, is_run_dir
+    from evo_iupg.master.analysis.generations import write_fig7
+    from evo_iupg.master.analysis.shaping import write_campaign_report, write_runs_report
+    from evo_iupg.master.analysis.sources import is_campaign_dir
+    from evo_iupg.master.report import write_report
+    from evo_iupg.master.rundir import EVENTS
+
     campaigns = [p for p in run_dirs if is_campaign_dir(p)]
     fig7_results = []
     if campaigns:
@@ -619,18 +640,11 @@ def report(
         elif len(run_dirs) > 1:
             text, paths, _ = write_runs_report(run_dirs, out or Path("report"), command, curve_runs)
         else:
-            return
+            return []
         print(text, end="")
         for path in paths:
             print(path)
-    bad = [f"depth {r.depth} seed {p.seed}" for r in fig7_results for p in r.mismatches]
-    if bad:
-        print(
-            f"evo: exactness check failed: front_history_sha256 differs with and without "
-            f"stopping for {', '.join(bad)}",
-            file=sys.stderr,
-        )
-        raise typer.Exit(1)
+    return fig7_results
 
 
 @app.command("config")

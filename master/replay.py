@@ -39,8 +39,12 @@ class ReplayResult:
         return all(self.values[e] == self.logged[e] for e in self.logged if e in self.values)
 
 
-def choose(best: list[dict[str, Any]], genome_id: int | None) -> dict[str, Any]:
+def choose(best: Any, genome_id: int | None) -> dict[str, Any]:
     """The stored genome ``genome_id``, or the best: highest product of its objectives."""
+    if not isinstance(best, list) or not all(
+        isinstance(e, dict) and isinstance(e.get("genome_id"), int) and "genome" in e for e in best
+    ):
+        raise BadInput("best.json: not a list of stored genomes (each with genome_id and genome)")
     if not best:
         raise BadInput("best.json holds no genomes")
     if genome_id is not None:
@@ -49,7 +53,34 @@ def choose(best: list[dict[str, Any]], genome_id: int | None) -> dict[str, Any]:
                 return entry
         ids = ", ".join(str(e["genome_id"]) for e in best)
         raise BadInput(f"--genome {genome_id}: not among the stored genomes ({ids})")
-    return max(best, key=lambda e: float(np.prod(e["fitness"])) if e.get("fitness") else -np.inf)
+
+    def product(entry: dict[str, Any]) -> float:
+        return float(np.prod(entry["fitness"])) if entry.get("fitness") else -np.inf
+
+    try:
+        return max(best, key=product)
+    except (TypeError, ValueError) as exc:
+        raise BadInput(f"best.json: a fitness that is not a list of numbers ({exc})") from None
+
+
+def _stored(task: Any, entry: dict[str, Any]) -> tuple[Any, dict[int, list[float]]]:
+    """The entry's genome and logged values, decoded; BadInput when they are not the task's
+    (another task's best.json, or one edited by hand)."""
+    where = f"best.json: genome {entry['genome_id']}"
+    # a vector genome of another length would build some other body, or fail inside pybullet
+    expected = np.shape(task.encode_genome(task.random_genome(np.random.default_rng(0))))
+    try:
+        shape = np.shape(entry["genome"])
+        if shape != expected:
+            raise ValueError(f"shape {shape}, the task's genomes have {expected}")
+        genome = task.decode_genome(entry["genome"])
+        values = entry.get("values") or {}
+        logged = {int(k): [float(x) for x in v] for k, v in values.items()}
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise BadInput(f"{where} is not one of task {task.name}'s ({exc})") from None
+    if unknown := sorted(set(logged) - set(task.environments)):
+        raise BadInput(f"{where}: values for environments {unknown} the task does not have")
+    return genome, logged
 
 
 def replay(
@@ -66,8 +97,7 @@ def replay(
     spec = spec_from_run_dir(run_dir)
     task = load_task_class(spec.task_name)(spec.config)
     entry = choose(read_json(Path(run_dir) / BEST), genome_id)
-    genome = task.decode_genome(entry["genome"])
-    logged = {int(k): [float(x) for x in v] for k, v in (entry.get("values") or {}).items()}
+    genome, logged = _stored(task, entry)
     if env is not None and env not in task.environments:
         raise BadInput(f"--env {env}: task {task.name} has environments {task.environments}")
     # every logged environment is simulated together (objectives may couple them), as the

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.pruners import format_pruner_table, run_pruner_table
-from evo_iupg.master.rundir import CONFIG, EVENTS, SUMMARY, read_json
+from evo_iupg.master.rundir import CONFIG, EVENTS, PATH_BYTES, SUMMARY, read_json
 
 Event = dict[str, Any]
 BASELINE = "ws0bs0"
@@ -521,6 +521,6 @@ def write_report(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
     if len(gens["generation"]):
         written += _save(draw_generations(gens, _title(run)), out, "generations")
     text = out / "summary.txt"
-    text.write_text(summary_text(run), encoding="utf-8")
+    text.write_text(summary_text(run), encoding="utf-8", errors=PATH_BYTES)
     written.append(text)
     return written

@@ -207,13 +207,17 @@ class RunDir:
             os.replace(tmp, current)
 
 
+#: how a report that quotes paths is written: a name that is not UTF-8 comes out escaped
+PATH_BYTES = "backslashreplace"
+
+
 def read_json(path: Path) -> Any:
     """A JSON file of a run directory; bad input (one line naming the file) when unusable."""
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise BadInput(f"{path}: no such file (is this a run directory?)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise BadInput(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
 
 
@@ -228,9 +232,30 @@ def finished_summary(run_dir: Path) -> dict[str, Any] | None:
     if not path.exists():
         return None
     summary = read_json(path)
-    if not isinstance(summary, dict) or summary.get("stop_reason") in UNFINISHED_STOPS:
+    # one that does not say it ended (torn, or not a summary) leaves the checkpoint to decide
+    if not isinstance(summary, dict):
         return None
+    reason = summary.get("stop_reason", "")
+    if isinstance(reason, str) and reason in UNFINISHED_STOPS:
+        return None
+    for key, kind in _ENDED_SUMMARY.items():
+        value = summary.get(key)
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise BadInput(f"{path}: not a run summary ({key!r} missing or not {kind.__name__})")
+    if not isinstance(summary["steps_by_variant"].get("ws0bs0"), int):
+        raise BadInput(f"{path}: not a run summary (no 'ws0bs0' in 'steps_by_variant')")
     return summary
+
+
+#: what an ended run's summary must hold to be reported on (key: type)
+_ENDED_SUMMARY: dict[str, type] = {
+    "stop_reason": str,
+    "success": bool,
+    "evaluations": int,
+    "steps_simulated": int,
+    "steps_by_variant": dict,
+    "front_history_sha256": str,
+}
 
 
 def read_events(path: Path) -> list[dict[str, Any]]:

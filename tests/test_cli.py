@@ -55,12 +55,20 @@ BAD_CONFIG_TOML = "population = [unclosed\n"
         (["run", "symreg", "--config", "{badjson}"], "badjson.json"),
         (["master", "symreg", "--listen", "tcp/127.0.0.1:7447", "--lease-ms", "-5"], "lease-ms"),
         (["report", "{missing}", "{missing}", "--min-runs", "0"], "--min-runs 0: expected"),
+        # past what the wire carries (signed 64 bits): refused, not a crash in the first job
+        (["run", "symreg", "--set", "budget.evaluations=" + "9" * 20], "above the maximum"),
+        (["run", "symreg", "--config", "{huge}"], "'budget.evaluations': 1e+99 is above the max"),
+        (["run", "symreg", "--config", "{deep}"], "malformed config file"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     (tmp_path / "malformed.toml").write_text(BAD_CONFIG_TOML)
     (tmp_path / "badjson.json").write_text('{"population": ')
+    (tmp_path / "huge.toml").write_text("[budget]\nevaluations = 1e99\n")
+    (tmp_path / "deep.json").write_text("[" * 100_000)  # nested past the parser's recursion
     paths = {
+        "huge": str(tmp_path / "huge.toml"),
+        "deep": str(tmp_path / "deep.json"),
         "missing": str(tmp_path / "missing.toml"),
         "malformed": str(tmp_path / "malformed.toml"),
         "badjson": str(tmp_path / "badjson.json"),
@@ -96,6 +104,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
         (["run", "quadruped", "--set", "dominance=weak"], "dominance"),
         (["run", "quadruped", "--set", "thresholds=0.5,inf,0.5"], "expected finite numbers"),
         (["run", "quadruped", "--set", "population=many"], "'many': expected an integer"),
+        (["run", "quadruped", "--set", "thresholds=" + "[" * 3000], "expected finite numbers"),
     ],
 )
 def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path, args, needle):
@@ -160,7 +169,9 @@ def test_endpoints_zenoh_takes_pass_the_check():
     checked_endpoint("tcp/0.0.0.0:0", listening=True)  # any free port, where one listens
 
 
-@pytest.mark.parametrize("endpoint", ["tcp://127.0.0.1:7447", "tcp/127.0.0.1:99999", "tcp/host"])
+@pytest.mark.parametrize(
+    "endpoint", ["tcp://127.0.0.1:7447", "tcp/127.0.0.1:99999", "tcp/host", "xyz/127.0.0.1:7447"]
+)
 def test_a_worker_with_a_malformed_endpoint_says_so_at_once_instead_of_retrying_it(endpoint):
     # a client's session would retry such an endpoint for ever, without a word
     res = subprocess.run(
@@ -171,7 +182,8 @@ def test_a_worker_with_a_malformed_endpoint_says_so_at_once_instead_of_retrying_
     )
     assert res.returncode == 2, res.stderr
     (line,) = res.stderr.strip().splitlines()
-    assert f"bad endpoint {endpoint!r}: write it as tcp/HOST:PORT" in line, line
+    advice = "no link protocol 'xyz'" if endpoint.startswith("xyz") else "write it as tcp/HOST:PORT"
+    assert f"bad endpoint {endpoint!r}: {advice}" in line, line
 
 
 def test_a_zenoh_config_naming_a_missing_file_is_refused_naming_the_key_and_the_file(tmp_path):

@@ -201,3 +201,78 @@ def test_replay_fails_loudly_when_the_log_does_not_match(exactness_pair, tmp_pat
     (run / "best.json").write_text(json.dumps(best))
     res = evo("replay", str(run))
     assert res.returncode == 1 and "did not reproduce" in res.stderr
+
+
+def _copy_run(exactness_pair, tmp_path: Path, **files: object) -> Path:
+    """The run with stopping, copied, with ``files`` (name: JSON content) written over."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(exactness_pair["both"], run)
+    for name, content in files.items():
+        (run / f"{name}.json").write_text(json.dumps(content))
+    return run
+
+
+def _one_line_exit_2(*args: str) -> str:
+    res = evo(*args, timeout=120)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    (line,) = res.stderr.strip().splitlines()
+    assert "internal error" not in line and "Traceback" not in res.stderr
+    return line
+
+
+def test_replay_of_another_tasks_best_json_is_refused_in_one_line(exactness_pair, tmp_path):
+    # a symreg genome (a tree) where the quadruped's vector of weights belongs
+    best = [{"genome_id": 4, "fitness": [0.5], "values": {"0": [0.5]}, "genome": {"ops": [1]}}]
+    line = _one_line_exit_2("replay", str(_copy_run(exactness_pair, tmp_path, best=best)))
+    assert "best.json: genome 4 is not one of task quadruped's" in line, line
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (lambda best: [1, 2], "not a list of stored genomes"),
+        (lambda best: [{"genome_id": 1}], "not a list of stored genomes"),
+        (lambda best: [{**best[0], "genome": best[0]["genome"][:-1]}], "shape"),
+        (lambda best: [{**best[0], "genome": None}], "shape"),
+        (lambda best: [{**best[0], "values": "x"}], "is not one of task quadruped's"),
+        (lambda best: [{**best[0], "values": {"99": [0.1, 0.1, 0.1]}}], "environments [99]"),
+        (lambda best: [{**best[0], "fitness": ["a"]}], "fitness that is not a list of numbers"),
+    ],
+)
+def test_replay_refuses_a_best_json_that_is_not_the_tasks(exactness_pair, tmp_path, edit, needle):
+    from evo_iupg.common.core.errors import BadInput
+    from evo_iupg.master.replay import replay
+
+    best = json.loads((exactness_pair["both"] / "best.json").read_text())
+    run = _copy_run(exactness_pair, tmp_path, best=edit(best))
+    with pytest.raises(BadInput) as caught:
+        replay(run)
+    assert needle in str(caught.value), caught.value
+
+
+def test_resume_of_a_run_whose_summary_says_it_ended_but_is_torn_is_one_line(
+    exactness_pair, tmp_path
+):
+    run = _copy_run(exactness_pair, tmp_path, summary={"stop_reason": "budget.evaluations"})
+    line = _one_line_exit_2("run", "--resume", str(run))
+    assert "summary.json: not a run summary ('success' missing or not bool)" in line, line
+
+
+def test_a_summary_that_does_not_say_the_run_ended_leaves_resume_to_its_checkpoint(
+    exactness_pair, tmp_path
+):
+    from evo_iupg.master.rundir import finished_summary
+
+    for i, summary in enumerate(({}, [], {"stop_reason": "interrupted"})):
+        run = _copy_run(exactness_pair, tmp_path / str(i), summary=summary)
+        assert finished_summary(run) is None, summary
+    assert finished_summary(exactness_pair["both"])["stop_reason"] == "budget.evaluations"
+
+
+def test_report_on_a_summary_with_fields_of_the_wrong_type_is_one_line(exactness_pair, tmp_path):
+    summary = json.loads((exactness_pair["both"] / "summary.json").read_text())
+    run = _copy_run(exactness_pair, tmp_path, summary={**summary, "evaluations": "x"})
+    line = _one_line_exit_2("report", str(run), "--out", str(tmp_path / "r"))
+    assert f"{run}: malformed run data (ValueError:" in line, line

@@ -118,7 +118,7 @@ class Field:
                     raise ValueError(raw)
                 return text
             return str(raw)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, RecursionError):  # RecursionError: a list nested deep
             expected = _EXPECTED.get(self.kind, str(self.kind))
             raise BadInput(f"config key '{key}': {raw!r}: expected {expected}") from None
 
@@ -129,7 +129,8 @@ class Field:
                 if self.lo is not None and v < self.lo:
                     raise BadInput(f"config key '{key}': {v} is below the minimum {self.lo}")
                 if self.hi is not None and v > self.hi:
-                    raise BadInput(f"config key '{key}': {v} is above the maximum {self.hi}")
+                    shown = f"{v:.6g}" if v > INT_MAX else v  # not 100 digits of 1e99
+                    raise BadInput(f"config key '{key}': {shown} is above the maximum {self.hi}")
         if self.check is not None:
             reason = self.check(value)
             if reason:
@@ -147,14 +148,17 @@ def one_of(*choices: str) -> Callable[[Any], str | None]:
 
 VALUE_COLUMN = 16  # evo config: values longer than this get a line of their own
 
+#: the largest integer a key may hold: the wire (msgpack) carries signed 64-bit integers
+INT_MAX = 2**63 - 1
+
 # Keys every task understands. Budgets of 0 mean "no limit".
 COMMON_FIELDS: dict[str, Field] = {
-    "seed": Field(int, 0, 0, 2**63 - 1, "run seed"),
+    "seed": Field(int, 0, 0, INT_MAX, "run seed"),
     "population": Field(int, 200, 2, 1_000_000, "population size"),
     "steps_per_env": Field(int, 1000, 1, 10_000_000, "control steps per environment"),
     "mutation_rate": Field(float, 0.05, 0.0, 1.0, "per-gene mutation probability"),
-    "budget.evaluations": Field(int, 0, 0, None, "stop after this many evaluations (0: none)"),
-    "budget.steps": Field(int, 0, 0, None, "stop after this many simulated steps (0: none)"),
+    "budget.evaluations": Field(int, 0, 0, INT_MAX, "stop after this many evaluations (0: none)"),
+    "budget.steps": Field(int, 0, 0, INT_MAX, "stop after this many simulated steps (0: none)"),
     "budget.wall_s": Field(float, 0.0, 0.0, None, "stop after this many wall seconds (0: none)"),
     "budget.cpu_s": Field(
         float, 108_000.0, 0.0, None, "CPU seconds of master and workers together (paper: 30 h)"
@@ -218,7 +222,7 @@ def read_config_file(path: Path) -> dict[str, Any]:
             data = json.loads(text)
         else:
             data = tomllib.loads(text.decode("utf-8"))
-    except (ValueError, UnicodeDecodeError) as exc:
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BadInput(f"malformed config file {path}: {first}") from None
     if not isinstance(data, Mapping):

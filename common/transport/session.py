@@ -174,18 +174,28 @@ def _check_named_files(config: zenoh.Config, config_file: Path) -> None:
 #: the protocols whose address is host:port; a client's session retries a bad one for ever
 #: without a word, so it is refused before
 HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+#: every link protocol Zenoh has; a client's session retries any other for ever as well
+LINK_PROTOCOLS = HOST_PORT_PROTOCOLS | {"unixsock-stream", "unixpipe", "serial", "vsock"}
 _HOST_PORT = re.compile(r"^(\[[0-9A-Fa-f:.]+(%[\w.-]+)?\]|[^\s/:\[\]]+):(\d{1,5})$")
 
 
 def checked_endpoint(endpoint: str, listening: bool = False) -> None:
     """``tcp/host:port`` and the like, or BadInput saying how to write it. A port must be
-    1-65535 (0, any free port, only where the session listens). Other protocols, and what
-    follows ``?`` or ``#`` (metadata, link options), are left to Zenoh."""
+    1-65535 (0, any free port, only where the session listens); a protocol Zenoh has no link
+    for is refused. Other protocols' addresses, and what follows ``?`` or ``#`` (metadata,
+    link options), are left to Zenoh."""
     protocol, slash, address = endpoint.partition("/")
     protocol = protocol.removesuffix(":")  # tcp://host:port, as in a URL
     address = re.split(r"[?#]", address, maxsplit=1)[0]
-    if not slash or protocol not in HOST_PORT_PROTOCOLS:
-        return  # another protocol's address (or a missing one: Zenoh says so itself)
+    if not slash:
+        return  # no protocol at all: Zenoh says so itself
+    if protocol not in LINK_PROTOCOLS:
+        raise BadInput(
+            f"bad endpoint {endpoint!r}: no link protocol {protocol!r} "
+            f"(Zenoh's: {', '.join(sorted(LINK_PROTOCOLS))})"
+        )
+    if protocol not in HOST_PORT_PROTOCOLS:
+        return  # another protocol's address: left to Zenoh
     match = _HOST_PORT.match(address)
     lowest = 0 if listening else 1
     if match is None or not lowest <= int(match.group(3)) <= 65535:

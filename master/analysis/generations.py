@@ -30,6 +30,7 @@ from evo_iupg.master.analysis.stats import (
     fit,
     mean_interval,
 )
+from evo_iupg.master.rundir import PATH_BYTES
 
 MODE_LABELS = {"none": "no stopping", "both": "stopping (within and between)"}
 METRICS = {"steps": "point evaluations", "cpu_s": "CPU seconds"}
@@ -450,6 +451,6 @@ def write_fig7_tables(
     for r in results:
         written += _save(draw_fig7(r), out_dir, "fig7" if r.depth == main else f"fig7-d{r.depth}")
     text = fig7_text(results, command, orphans)
-    (out_dir / "fig7.txt").write_text(text, encoding="utf-8")
+    (out_dir / "fig7.txt").write_text(text, encoding="utf-8", errors=PATH_BYTES)
     written.append(out_dir / "fig7.txt")
     return text, written, results

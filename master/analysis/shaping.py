@@ -53,6 +53,7 @@ from evo_iupg.master.analysis.stats import (
     bootstrap_mean,
     fit,
 )
+from evo_iupg.master.rundir import PATH_BYTES
 
 LABELS = {
     "ws0bs0": "no stopping",
@@ -821,7 +822,7 @@ def write_shaping_report(
     if f6 is not None and f6.sizes.size:
         written += _save(draw_fig6(f6), out_dir, "fig6")
     text = shaping_text(sources, results, f6, command, notes)
-    (out_dir / REPORT_FILE).write_text(text, encoding="utf-8")
+    (out_dir / REPORT_FILE).write_text(text, encoding="utf-8", errors=PATH_BYTES)
     written.append(out_dir / REPORT_FILE)
     return text, written, fig7
 
