@@ -276,3 +276,13 @@ def test_report_on_a_summary_with_fields_of_the_wrong_type_is_one_line(exactness
     run = _copy_run(exactness_pair, tmp_path, summary={**summary, "evaluations": "x"})
     line = _one_line_exit_2("report", str(run), "--out", str(tmp_path / "r"))
     assert f"{run}: malformed run data (ValueError:" in line, line
+
+
+def test_report_on_a_run_dir_whose_name_is_not_utf8_writes_it_escaped(exactness_pair, tmp_path):
+    import shutil
+
+    run = tmp_path / os.fsdecode(b"run-\xff")  # such a name is legal on Linux
+    shutil.copytree(exactness_pair["both"], run)
+    res = evo("report", str(run), "--out", str(tmp_path / "r"), timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "run-\\udcff" in (tmp_path / "r" / "summary.txt").read_text(encoding="utf-8")
