@@ -369,7 +369,7 @@ class CampaignIndex:
             not p.samefile(self.plan.path) for p in self.out.iterdir() if p.exists()
         ):
             raise BadInput(f"--out {self.out}: holds something else (no {INDEX} there)")
-        cid = campaign_id or path_safe(self.out.resolve().name)
+        cid = path_safe(self.out.resolve().name) if campaign_id is None else campaign_id
         CampaignKeys(cid)  # BadInput for an unusable id
         try:
             self.out.mkdir(parents=True, exist_ok=True)

@@ -456,7 +456,7 @@ def worker(
                     flush=True,
                 )
         return
-    keys = Keys(run_id or "default")
+    keys = Keys("default" if run_id is None else run_id)  # an empty one is refused
     with Worker(keys, config, worker_id, max_idle_s=max_idle_s, prefetch=prefetch, **batching) as w:
         try:
             w.run()

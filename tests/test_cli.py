@@ -105,11 +105,18 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
         (["run", "quadruped", "--set", "thresholds=0.5,inf,0.5"], "expected finite numbers"),
         (["run", "quadruped", "--set", "population=many"], "'many': expected an integer"),
         (["run", "quadruped", "--set", "thresholds=" + "[" * 3000], "expected finite numbers"),
+        # an empty id names no key space: refused by every command alike
+        (["worker", "--run-id", "", "--connect", "tcp/127.0.0.1:1"], "--run-id '': must be"),
+        (["worker", "--id", "", "--connect", "tcp/127.0.0.1:1"], "--id '': must be"),
+        (["worker", "--campaign", "", "--connect", "tcp/127.0.0.1:1"], "campaign id '': must"),
+        (["campaign", "{plan}", "--campaign-id", "", "--out", "{tmp}/c"], "campaign id '': must"),
     ],
 )
 def test_task_references_paths_and_robot_tasks_give_one_line_and_exit_2(tmp_path, args, needle):
     (tmp_path / "somefile").write_text("")
-    args = [a.format(somefile=tmp_path / "somefile", tmp=tmp_path) for a in args]
+    (tmp_path / "plan.toml").write_text('seeds = [1]\n[[runs]]\ntask = "symreg"\npreset = "tiny"\n')
+    paths = {"somefile": tmp_path / "somefile", "tmp": tmp_path, "plan": tmp_path / "plan.toml"}
+    args = [a.format(**paths) for a in args]
     res = (
         evo(*args, "--preset", "tiny", cwd=tmp_path, timeout=60)
         if args[0] == "run"

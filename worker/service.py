@@ -157,7 +157,7 @@ class Worker:
         self.prefetch = prefetch
         self.max_batch = max_batch
         self._mean_eval_s = 0.0  # running mean of this worker's evaluation times
-        self.worker_id = worker_id or default_worker_id()
+        self.worker_id = default_worker_id() if worker_id is None else worker_id
         checked_id("--id", self.worker_id)  # it names a key: evo/RUN/workers/ID/CLAIM
         self.get_timeout_s = get_timeout_s
         self.heartbeat_s = heartbeat_s
@@ -552,7 +552,8 @@ class CampaignFollower:
         self.gone_after_last_s = gone_after_last_s
         self._served_last = False  # served the campaign's last run (position == total)
         self._silent_since: float | None = None  # the campaign master's silence began
-        self.worker_id = worker_id or default_worker_id()
+        self.worker_id = default_worker_id() if worker_id is None else worker_id
+        checked_id("--id", self.worker_id)  # before its token names it
         self.max_idle_s = max_idle_s
         self.prefetch = prefetch
         self.max_batch = max_batch
