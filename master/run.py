@@ -265,6 +265,8 @@ def restore_search(
             f"--resume {rundir.path}: the checkpoint is of task {state['spec']['task']}, "
             f"not {spec.task_name}"
         )
+    if differs := _other_run(state["spec"], spec.to_json()):
+        raise BadInput(f"--resume {rundir.path}: the checkpoint is of another run ({differs})")
     task, _ = build(spec)
     search: Search = state["search"]
     search.attach(task)
@@ -277,6 +279,20 @@ def restore_search(
         search.requeue(job_id, "resumed", holders.get(job_id))
     search.stop_reason = ""  # an interrupted run is running again
     return task, search
+
+
+def _other_run(saved: dict[str, Any], mine: dict[str, Any]) -> str:
+    """What tells the run a checkpoint was written by from the run directory's (its
+    config.json), or "": a checkpoint copied in from another run must not go on under this
+    one's name. Config keys one of them lacks (added to the task since) are not compared."""
+    for key in ("preset", "stopping"):
+        if saved.get(key) != mine[key]:
+            return f"{key} {saved.get(key)!r}, not {mine[key]!r}"
+    theirs, ours = saved.get("config") or {}, mine["config"]
+    for key in sorted(set(theirs) & set(ours)):
+        if json.dumps(theirs[key], sort_keys=True) != json.dumps(ours[key], sort_keys=True):
+            return f"config key {key!r} {theirs[key]!r}, not {ours[key]!r}"
+    return ""
 
 
 def run_serial(

@@ -229,3 +229,28 @@ def test_under_nohup_a_hang_up_is_still_ignored(hang_up_restored):
         os.kill(os.getpid(), signal.SIGHUP)  # would end this test process if not ignored
         time.sleep(0.2)
         assert not stop.requested and StopRequest.received is None
+
+
+def test_a_checkpoint_copied_in_from_another_run_is_refused_in_one_line(tmp_path):
+    """Another run's checkpoint (another seed here) would go on with that run's population
+    under this directory's config and name."""
+    cut, other = tmp_path / "cut", tmp_path / "other"
+    kill_after_checkpoints([*command("evo"), *RUN, "--out", str(cut)], cut)
+    seed_4 = [*RUN[: RUN.index("--seed")], "--seed", "4", *SETS]
+    kill_after_checkpoints([*command("evo"), *seed_4, "--out", str(other)], other)
+    for name in ("checkpoint.pkl", "checkpoint.prev.pkl"):
+        (cut / name).write_bytes((other / name).read_bytes())
+    resumed = evo("run", "--resume", str(cut), "--workers", "0", "--quiet")
+    assert resumed.returncode == 2, resumed.stderr
+    (line,) = resumed.stderr.strip().splitlines()
+    assert "the checkpoint is of another run (config key 'seed' 4, not 3)" in line, line
+
+
+def test_a_checkpoint_compares_only_the_config_keys_both_runs_know():
+    from evo_iupg.master.run import _other_run
+
+    mine = {"task": "t", "preset": "tiny", "stopping": "both", "config": {"seed": 3, "new": 1}}
+    old = {**mine, "config": {"seed": 3}}  # written before the key "new" existed
+    assert _other_run(old, mine) == ""
+    assert _other_run({**mine, "stopping": "none"}, mine) == "stopping 'none', not 'both'"
+    assert _other_run({**mine, "config": {"seed": 3, "new": 2}}, mine).startswith("config key")
