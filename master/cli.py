@@ -105,6 +105,10 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
     args = sys.argv[1:] if argv is None else argv
     if not args:
         args = ["--help"]
+    for stream in (sys.stdout, sys.stderr):
+        # a path that is not UTF-8 (legal on Linux) is printed escaped, not an error
+        if callable(reconfigure := getattr(stream, "reconfigure", None)):
+            reconfigure(errors="backslashreplace")
     try:
         # without standalone mode typer returns the code of a typer.Exit (and 130 for Ctrl-C)
         code = app(args=args, standalone_mode=False, prog_name=prog)
@@ -576,7 +580,7 @@ def report(
         fig7_results = _write_reports(run_dirs, out, command, depth, curve_runs)
     except BadInput:
         raise
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         # the report reads nothing but these files: a field of the wrong type or missing
         if debugging():
             raise

@@ -42,7 +42,11 @@ class ReplayResult:
 def choose(best: Any, genome_id: int | None) -> dict[str, Any]:
     """The stored genome ``genome_id``, or the best: highest product of its objectives."""
     if not isinstance(best, list) or not all(
-        isinstance(e, dict) and isinstance(e.get("genome_id"), int) and "genome" in e for e in best
+        isinstance(e, dict)
+        and isinstance(e.get("genome_id"), int)
+        and not isinstance(e["genome_id"], bool)
+        and "genome" in e
+        for e in best
     ):
         raise BadInput("best.json: not a list of stored genomes (each with genome_id and genome)")
     if not best:
@@ -67,13 +71,12 @@ def _stored(task: Any, entry: dict[str, Any]) -> tuple[Any, dict[int, list[float
     """The entry's genome and logged values, decoded; BadInput when they are not the task's
     (another task's best.json, or one edited by hand)."""
     where = f"best.json: genome {entry['genome_id']}"
-    # a vector genome of another length would build some other body, or fail inside pybullet
-    expected = np.shape(task.encode_genome(task.random_genome(np.random.default_rng(0))))
     try:
-        shape = np.shape(entry["genome"])
-        if shape != expected:
-            raise ValueError(f"shape {shape}, the task's genomes have {expected}")
         genome = task.decode_genome(entry["genome"])
+        # one of another shape or out of range would build some other body, or fail inside
+        # the simulator
+        if problem := task.genome_problem(genome):
+            raise ValueError(problem)
         values = entry.get("values") or {}
         logged = {int(k): [float(x) for x in v] for k, v in values.items()}
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:

@@ -290,7 +290,10 @@ def _other_run(saved: dict[str, Any], mine: dict[str, Any]) -> str:
             return f"{key} {saved.get(key)!r}, not {mine[key]!r}"
     theirs, ours = saved.get("config") or {}, mine["config"]
     for key in sorted(set(theirs) & set(ours)):
-        if json.dumps(theirs[key], sort_keys=True) != json.dumps(ours[key], sort_keys=True):
+        same = json.dumps(theirs[key], sort_keys=True, default=json_default) == json.dumps(
+            ours[key], sort_keys=True, default=json_default
+        )
+        if not same:
             return f"config key {key!r} {theirs[key]!r}, not {ours[key]!r}"
     return ""
 

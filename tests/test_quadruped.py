@@ -234,8 +234,11 @@ def test_replay_of_another_tasks_best_json_is_refused_in_one_line(exactness_pair
     [
         (lambda best: [1, 2], "not a list of stored genomes"),
         (lambda best: [{"genome_id": 1}], "not a list of stored genomes"),
-        (lambda best: [{**best[0], "genome": best[0]["genome"][:-1]}], "shape"),
-        (lambda best: [{**best[0], "genome": None}], "shape"),
+        (lambda best: [{**best[0], "genome": best[0]["genome"][:-1]}], "genes, each within"),
+        (lambda best: [{**best[0], "genome": None}], "not one of task quadruped's"),
+        # the right length, a gene out of its range (or NaN, as JSON's null decodes)
+        (lambda best: [{**best[0], "genome": [9.9] * len(best[0]["genome"])}], "within its range"),
+        (lambda best: [{**best[0], "genome": [None] * len(best[0]["genome"])}], "within its range"),
         (lambda best: [{**best[0], "values": "x"}], "is not one of task quadruped's"),
         (lambda best: [{**best[0], "values": {"99": [0.1, 0.1, 0.1]}}], "environments [99]"),
         (lambda best: [{**best[0], "fitness": ["a"]}], "fitness that is not a list of numbers"),
@@ -283,6 +286,12 @@ def test_report_on_a_run_dir_whose_name_is_not_utf8_writes_it_escaped(exactness_
 
     run = tmp_path / os.fsdecode(b"run-\xff")  # such a name is legal on Linux
     shutil.copytree(exactness_pair["both"], run)
-    res = evo("report", str(run), "--out", str(tmp_path / "r"), timeout=120)
+    env = {**os.environ, "PYTHONIOENCODING": "utf-8"}  # strict, as on a UTF-8 desktop
+    res = subprocess.run(
+        [*command("evo"), "report", str(run), "--out", str(tmp_path / "r")],
+        capture_output=True,
+        env=env,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     assert "run-\\udcff" in (tmp_path / "r" / "summary.txt").read_text(encoding="utf-8")

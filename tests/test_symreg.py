@@ -57,6 +57,22 @@ def test_mutation_and_crossover_give_valid_trees_within_the_cap(seed):
         assert tree.subtree_end(0) == len(tree) and tree.depth() <= 6
     # crossover swaps material: node counts are conserved
     assert len(c) + len(d) == len(a) + len(b)
+    # replay's check of a stored genome accepts every tree the search makes
+    assert all(t.genome_problem(tree) == "" for tree in (a, b, c, d))
+
+
+@pytest.mark.parametrize(
+    ("tree", "needle"),
+    [
+        (Tree((), ()), "1 operands missing"),
+        (Tree((ADD,), (0.0,)), "2 operands missing"),
+        (Tree((X, X), (0.0, 0.0)), "nodes after the tree's end at node 1"),
+        (Tree((SIN, X), (0.0,)), "2 nodes but 1 constants"),
+        (Tree((9,), (0.0,)), "unknown operators [9]"),
+    ],
+)
+def test_a_tree_that_is_no_expression_is_named_as_such_before_a_replay(tree, needle):
+    assert task().genome_problem(tree) == needle
 
 
 def test_target_has_exactly_the_configured_depth_and_points_are_deterministic():

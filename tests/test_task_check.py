@@ -75,6 +75,11 @@ class NotANumber(SyntheticTask):
             yield (float("nan"), 0.0)
 
 
+class RefusesItsOwnGenomes(SyntheticTask):
+    def genome_problem(self, genome):
+        return "3 genes" if len(genome) != 3 else ""  # it has 2: replay would refuse them
+
+
 class TooLong(SyntheticTask):
     def episode(self, genome, env_id, rng):
         while True:  # a broken task that never ends: the evaluator must refuse step t + 1
@@ -98,6 +103,7 @@ class TooLong(SyntheticTask):
         (EdgeKeyedTask, "encode_genome/decode_genome fail on a random genome (WireError"),
         # not blamed on the genome encoding as well
         (NondeterministicEveryTime, "other values"),
+        (RefusesItsOwnGenomes, "genome: 3 genes"),
     ],
 )
 def test_the_checker_finds_broken_tasks_and_only_their_breach(cls, needle):

@@ -173,6 +173,16 @@ class Task(ABC):
     def decode_genome(self, data: Any) -> Any:
         return np.asarray(data, dtype=np.float64)
 
+    def genome_problem(self, genome: Any) -> str:
+        """Why a decoded genome (from a file: ``evo replay``'s best.json) cannot be one of this
+        task's, or "". A box genome must have the space's genes, each within its range;
+        tasks of other genome kinds say what theirs must be."""
+        space = getattr(self, "space", None)
+        vector = isinstance(genome, np.ndarray)  # another kind of genome is its task's to check
+        if vector and isinstance(space, BoxSpace) and not space.contains(genome):
+            return f"not {space.size} genes, each within its range"
+        return ""
+
 
 @runtime_checkable
 class CrowdingTask(Protocol):

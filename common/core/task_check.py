@@ -53,6 +53,10 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
                 problems.append("mutate must return a new genome, not modify its argument")
             decoded, encoding = _decoded(task, genome)
             problems += encoding
+            # as replay reads them from best.json: decoded
+            for kind, g_ in (("random", decoded), ("mutated", _decoded(task, child)[0])):
+                if g_ is not None and (problem := _genome_problem(task, g_)):
+                    problems.append(f"genome_problem refuses a {kind} genome: {problem}")
             firsts = {}
             for env in envs:
                 try:
@@ -78,6 +82,13 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
     finally:
         task.close()
     return list(dict.fromkeys(problems))  # each problem once, in the order found
+
+
+def _genome_problem(task: Task, genome: Any) -> str:
+    try:
+        return task.genome_problem(genome)
+    except Exception as exc:  # the task's own code
+        return f"it raised {one_line(exc)}"
 
 
 def _decoded(task: Task, genome: Any) -> tuple[Any, list[str]]:

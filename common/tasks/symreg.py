@@ -330,3 +330,15 @@ class SymbolicRegressionTask(Task):
 
     def decode_genome(self, data: dict[str, Any]) -> Tree:
         return Tree.from_wire(data)
+
+    def genome_problem(self, genome: Tree) -> str:
+        if len(genome.consts) != len(genome.ops):
+            return f"{len(genome.ops)} nodes but {len(genome.consts)} constants"
+        if unknown := sorted(set(genome.ops) - set(ARITY)):
+            return f"unknown operators {unknown}"
+        need = 1  # operands still to come: a prefix tree ends where this reaches 0
+        for i, op in enumerate(genome.ops):
+            if need == 0:
+                return f"nodes after the tree's end at node {i}"
+            need += ARITY[op] - 1
+        return "" if need == 0 else f"{need} operands missing"
