@@ -126,14 +126,17 @@ def test_a_worker_stopped_by_sigterm_says_so_and_its_genome_is_charged_nothing(c
 
 
 def test_a_hung_worker_is_detected_by_its_lease(cluster_factory):
-    c = cluster_factory("hung-worker", [*BUDGET, "lease_s=1.5"])
+    # the run must outlast the lease after the hang on a fast machine too: 190 evaluations
+    # or more for the other worker alone, at 15 ms or more each, against a lease of 1.5 s
+    budget = [*BUDGET, "budget.evaluations=200", "lease_s=1.5"]
+    c = cluster_factory("hung-worker", budget)
     c.start_master()
     victim = c.start_worker(0)
     c.start_worker(1)
-    wait_for(lambda: evaluations_logged(c.out) >= 30, 60, "30 evaluations")
+    wait_for(lambda: evaluations_logged(c.out) >= 10, 60, "10 evaluations")
     os.kill(victim.pid, signal.SIGSTOP)
     summary = c.finish()
-    assert summary["evaluations"] >= EVALUATIONS
+    assert summary["evaluations"] >= 200
     assert summary["lease_expired"] >= 1 and summary["requeued_jobs"] >= 1
 
 

@@ -133,11 +133,13 @@ def test_full_disk_stops_the_run_in_one_line_and_it_resumes_after_room_is_made(
     small_filesystem,
 ):
     filler = small_filesystem / "filler"
-    filler.write_bytes(b"\0" * (1024 - 24) * 1024)  # about 24 KiB left for the run
+    # 64 KiB left: the config, the log of the first 0.1 s and a checkpoint (about 18 kB, in 4
+    # KiB pages, plus its temporary copy) fit however fast the machine; the whole run does not
+    filler.write_bytes(b"\0" * (1024 - 64) * 1024)
     run_dir = small_filesystem / "run"
-    # quadruped: small checkpoints (a few KiB), often, so some are written before the disk fills
+    # quadruped: small checkpoints, often, so some are written before the disk fills
     quad = ["run", "quadruped", "--preset", "tiny", "--workers", "0", "--quiet", "--seed", "2"]
-    quad += ["--set", "budget.evaluations=80", "--set", "checkpoint_s=0.1"]
+    quad += ["--set", "budget.evaluations=150", "--set", "checkpoint_s=0.1"]
     res = evo(*quad, "--out", str(run_dir), timeout=120)
     assert res.returncode == 1, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
