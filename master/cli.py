@@ -172,7 +172,11 @@ SetOpt = Annotated[list[str] | None, typer.Option("--set", help="key=value (repe
 OutOpt = Annotated[Path | None, typer.Option(help="run directory")]
 QuietOpt = Annotated[bool, typer.Option(help="no progress display")]
 ZenohConfigOpt = Annotated[Path | None, typer.Option(help="zenoh config file (JSON5)")]
-LeaseOpt = Annotated[int | None, typer.Option(min=1, help="zenoh link lease (ms)")]
+#: a day: a longer link lease would hide a dead peer for good (Zenoh clamped larger values)
+MAX_LEASE_MS = 86_400_000
+LeaseOpt = Annotated[
+    int | None, typer.Option(min=1, max=MAX_LEASE_MS, help="zenoh link lease (ms), at most a day")
+]
 
 
 def _program_of(command: Any) -> typer.Typer:

@@ -54,6 +54,10 @@ BAD_CONFIG_TOML = "population = [unclosed\n"
         (["run", "symreg", "--config", "{malformed}"], "malformed.toml"),
         (["run", "symreg", "--config", "{badjson}"], "badjson.json"),
         (["master", "symreg", "--listen", "tcp/127.0.0.1:7447", "--lease-ms", "-5"], "lease-ms"),
+        (
+            ["master", "symreg", "--listen", "tcp/127.0.0.1:7447", "--lease-ms", "9" * 20],
+            "less than or equal to 86400000",
+        ),
         (["report", "{missing}", "{missing}", "--min-runs", "0"], "--min-runs 0: expected"),
         # past what the wire carries (signed 64 bits): refused, not a crash in the first job
         (["run", "symreg", "--set", "budget.evaluations=" + "9" * 20], "above the maximum"),
