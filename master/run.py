@@ -290,12 +290,15 @@ def _other_run(saved: dict[str, Any], mine: dict[str, Any]) -> str:
             return f"{key} {saved.get(key)!r}, not {mine[key]!r}"
     theirs, ours = saved.get("config") or {}, mine["config"]
     for key in sorted(set(theirs) & set(ours)):
-        same = json.dumps(theirs[key], sort_keys=True, default=json_default) == json.dumps(
-            ours[key], sort_keys=True, default=json_default
-        )
-        if not same:
+        if _as_stored(theirs[key]) != _as_stored(ours[key]):
             return f"config key {key!r} {theirs[key]!r}, not {ours[key]!r}"
     return ""
+
+
+def _as_stored(value: Any) -> str:
+    """A config value as config.json holds it: a tuple and a list, or a numpy scalar and a
+    float, compare alike."""
+    return json.dumps(value, sort_keys=True, default=json_default)
 
 
 def run_serial(
