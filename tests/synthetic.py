@@ -61,18 +61,29 @@ class SyntheticTask(Task):
 
 
 class TraceTask(Task):
-    """Replays given per-step contributions: ``traces[env][step][k]``, with given maxima."""
+    """Replays given per-step contributions: ``traces[env][step][k]``, with given maxima; with
+    ``caps``, the objectives' thresholds, each environment's value capped there."""
 
     name: ClassVar[str] = "trace"
 
-    def __init__(self, traces: list[list[list[float]]], hmax: list[float]) -> None:
-        super().__init__({"steps_per_env": len(traces[0]), "mutation_rate": 0.0})
+    def __init__(
+        self,
+        traces: list[list[list[float]]],
+        hmax: list[float],
+        caps: list[float] | None = None,
+    ) -> None:
+        cap = "none" if caps is None else "threshold"
+        super().__init__({"steps_per_env": len(traces[0]), "mutation_rate": 0.0, "cap": cap})
         self.traces = traces
         self._hmax = hmax
+        self._thresholds = caps or [None] * len(hmax)
 
     @property
     def objectives(self) -> tuple[Objective, ...]:
-        return tuple(Objective(f"f{k}", h) for k, h in enumerate(self._hmax))
+        return tuple(
+            Objective(f"f{k}", h, th)
+            for k, (h, th) in enumerate(zip(self._hmax, self._thresholds, strict=True))
+        )
 
     @property
     def environments(self) -> tuple[int, ...]:

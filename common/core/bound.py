@@ -8,7 +8,16 @@ candidate evaluated on a training set of ``e`` environments of ``t`` steps each:
 
 with ``S_ik`` the partial sum over the ``s_i`` steps simulated so far in environment ``i``.
 Every unknown step is taken at its maximum, so ``f <= u`` at every moment, ``u`` starts at
-``Hmax`` and only falls. Means over environments are computed exactly and rounded once (so the
+``Hmax`` and only falls.
+
+A *capped* objective (``--set cap=threshold``: a satisficing objective) takes each
+environment's value as ``min(v_ik, cap_k)`` with ``cap_k`` its success threshold; the bound
+takes each environment's as ``min(cap_k, its uncapped bound)``, so it starts at
+``min(cap_k, Hmax_k)`` (the paper's Alg. 1 starts at "the maximum threshold value"), still only
+falls, and still ends at the capped fitness: ``min`` is exact and monotone. An objective
+without a cap has ``cap_k = inf``: every ``min`` is then the identity, bit for bit.
+
+Means over environments are computed exactly and rounded once (so the
 result does not depend on the order environments were evaluated in), and at completion the
 bound performs the very same float operations as the final fitness: ``u(end) == f`` bit for bit.
 
@@ -19,6 +28,7 @@ these for anything it records.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -35,21 +45,39 @@ class Objective:
     threshold: float | None = None
 
 
-def env_value(step_sum: float, steps_per_env: int) -> float:
-    """Per-environment objective value v = S / t of a fully simulated environment."""
-    return step_sum / steps_per_env
+NO_CAP = math.inf
 
 
-def env_bound(step_sum: float, steps_done: int, steps_per_env: int, hmax: float) -> float:
-    """Optimistic per-environment value: the unsimulated steps count at ``hmax``.
+def env_value(step_sum: float, steps_per_env: int, cap: float = NO_CAP) -> float:
+    """Per-environment objective value v = min(S / t, cap) of a fully simulated environment."""
+    return min(step_sum / steps_per_env, cap)
 
-    At ``steps_done == steps_per_env`` this is ``(S + 0.0) / t`` which equals ``env_value``
-    exactly, because adding ``0.0`` is exact. Before the first step it is ``hmax`` itself
-    (``t * hmax / t`` may round away from it).
+
+def start_bound(hmax: float, cap: float = NO_CAP) -> float:
+    """The bound of an environment not yet started: ``min(Hmax, cap)``."""
+    return min(float(hmax), cap)
+
+
+def env_bound(
+    step_sum: float, steps_done: int, steps_per_env: int, hmax: float, cap: float = NO_CAP
+) -> float:
+    """Optimistic per-environment value: the unsimulated steps count at ``hmax``, the whole
+    no higher than ``cap``.
+
+    At ``steps_done == steps_per_env`` this is ``min((S + 0.0) / t, cap)`` which equals
+    ``env_value`` exactly, because adding ``0.0`` is exact. Before the first step it is
+    ``start_bound`` itself (``t * hmax / t`` may round away from ``hmax``).
     """
     if steps_done == 0:
-        return float(hmax)
-    return (step_sum + (steps_per_env - steps_done) * hmax) / steps_per_env
+        return start_bound(hmax, cap)
+    return min((step_sum + (steps_per_env - steps_done) * hmax) / steps_per_env, cap)
+
+
+def capped(row: Sequence[float], caps: Sequence[float] | None) -> list[float]:
+    """Per-environment values with each objective's cap applied (``None``: no caps)."""
+    if caps is None:
+        return [float(x) for x in row]
+    return [min(float(x), c) for x, c in zip(row, caps, strict=True)]
 
 
 def fitness(per_env_values: Sequence[Sequence[float]]) -> np.ndarray:
@@ -83,18 +111,24 @@ def bound(
     steps_done: Sequence[int],
     steps_per_env: int,
     hmax: Sequence[float],
+    caps: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Optimistic bound u over a training set.
 
     ``step_sums[i][k]`` is S_ik, ``steps_done[i]`` is s_i (0 for environments not started, whose
-    sums must be 0). Equals :func:`fitness` of the per-environment values once every
+    sums must be 0). Equals :func:`fitness` of the per-environment (capped) values once every
     ``steps_done[i] == steps_per_env``.
     """
+    caps = _caps(caps, len(hmax))
     rows = [
-        [env_bound(s, done, steps_per_env, h) for s, h in zip(sums, hmax, strict=True)]
+        [env_bound(s, done, steps_per_env, h, c) for s, h, c in zip(sums, hmax, caps, strict=True)]
         for sums, done in zip(step_sums, steps_done, strict=True)
     ]
     return fitness(rows)
+
+
+def _caps(caps: Sequence[float] | None, n_objectives: int) -> list[float]:
+    return [NO_CAP] * n_objectives if caps is None else [float(c) for c in caps]
 
 
 def bound_from_known(
@@ -103,12 +137,14 @@ def bound_from_known(
     training_set: Sequence[int],
     steps_per_env: int,
     hmax: Sequence[float],
+    caps: Sequence[float] | None = None,
 ) -> np.ndarray:
     """The bound over ``training_set`` given fully known per-environment values and partial sums.
 
-    ``known[i]`` are v_i of finished environments; ``partial[i] = (S_i, s_i)`` of started
-    ones; every other environment counts at ``hmax``.
+    ``known[i]`` are v_i of finished environments (capped already); ``partial[i] = (S_i, s_i)``
+    of started ones; every other environment counts at ``min(hmax, cap)``.
     """
+    caps = _caps(caps, len(hmax))
     rows: list[list[float]] = []
     for env in training_set:
         if env in known:
@@ -116,24 +152,31 @@ def bound_from_known(
         elif env in partial:
             sums, done = partial[env]
             rows.append(
-                [env_bound(s, done, steps_per_env, h) for s, h in zip(sums, hmax, strict=True)]
+                [
+                    env_bound(s, done, steps_per_env, h, c)
+                    for s, h, c in zip(sums, hmax, caps, strict=True)
+                ]
             )
         else:
-            rows.append([float(h) for h in hmax])
+            rows.append([start_bound(h, c) for h, c in zip(hmax, caps, strict=True)])
     return fitness(rows)
 
 
-def fitness_ceiling(hmax: Sequence[float], steps_per_env: int) -> list[float]:
+def fitness_ceiling(
+    hmax: Sequence[float], steps_per_env: int, caps: Sequence[float] | None = None
+) -> list[float]:
     """Per objective, the largest final fitness any candidate can have, as the very float the
     evaluator would compute: every step at ``Hmax_k``, added one at a time as the episode loop
-    adds, divided by ``t``; the exact mean of equal values is that value.
+    adds, divided by ``t``, no higher than the objective's cap; the exact mean of equal values
+    is that value, and the exact mean of values each at most ``cap_k`` is at most ``cap_k``.
 
     Float addition, the division by ``t > 0`` and the rounding of the exact mean are monotone
     in each argument, so a final fitness whose contributions are each ``<= Hmax_k`` is at most
     this, bit for bit. The stopping test caps the guarded bound here: an objective that bar and
     candidate both saturate stays a tie instead of being lifted above the bar by the guard.
     """
-    return list(_ceiling(tuple(float(h) for h in hmax), int(steps_per_env)))
+    top = _ceiling(tuple(float(h) for h in hmax), int(steps_per_env))
+    return [min(c, cap) for c, cap in zip(top, _caps(caps, len(top)), strict=True)]
 
 
 @lru_cache(maxsize=64)

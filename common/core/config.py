@@ -184,6 +184,14 @@ COMMON_FIELDS: dict[str, Field] = {
 
 # Keys of the Pareto GA with shaping, which every task of that algorithm understands too.
 PARETO_FIELDS: dict[str, Field] = {
+    "cap": Field(
+        str,
+        "none",
+        help="none: each environment's value counts in full; threshold: it is capped at its "
+        "objective's success threshold (a satisficing objective), so the bound starts there "
+        "(objectives that couple environments stay uncapped)",
+        check=one_of("none", "threshold"),
+    ),
     "on_failure": Field(
         str,
         "stop",

@@ -49,6 +49,9 @@ def first_dominated_in_orders(
     """
     hmax = np.array([float(h) for h in task.hmax])
     abs_hmax = np.abs(hmax)
+    caps = task.caps
+    cap = np.array(caps if caps is not None else [np.inf] * len(hmax), dtype=np.float64)
+    start = np.minimum(hmax, cap)  # an environment not yet started: its start bound
     n_obj, t, e = len(hmax), task.steps_per_env, len(job.training_set)
     n_orders, n = len(orders), len(job.envs)
     if not n_orders:
@@ -73,9 +76,11 @@ def first_dominated_in_orders(
         own_sums = np.cumsum(own.reshape(n, t, n_obj), axis=1)  # once: a sum has no order
         sums = own_sums[np.array([[index[env] for env in order] for order in orders])]
     finished = sums[:, :, -1, :] / t  # (O, n, K): env_value of each environment, by position
+    if caps is not None:
+        finished = np.minimum(finished, cap)
     # rows[o, p, i]: what training environment i contributes to C while position p runs in
-    # order o: its known value, its value once finished before p, Hmax while still to come,
-    # 0.0 (exact) while it runs itself
+    # order o: its known value, its value once finished before p, its start bound while still
+    # to come (sized at |Hmax|, as the loop sizes it), 0.0 (exact) while it runs itself
     simulated = np.array([env not in job.known for env in job.training_set])
     at_position = [{env: p for p, env in enumerate(order)} for order in orders]
     pos = np.array([[where.get(env, -1) for env in job.training_set] for where in at_position])
@@ -89,13 +94,18 @@ def first_dominated_in_orders(
     later = simulated & (placed > running)
     done_rows = np.take_along_axis(finished, np.clip(pos, 0, None)[:, :, None], axis=1)
     rows = np.where(before[..., None], done_rows[:, None, :, :], known)  # (O, n, e, K)
-    rows = np.where(later[..., None], hmax, rows)
+    sizes = np.where(later[..., None], abs_hmax, np.abs(rows))
+    rows = np.where(later[..., None], start, rows)
     rows = np.where(current[..., None], 0.0, rows)
+    sizes = np.where(current[..., None], 0.0, sizes)
     const = np.add.accumulate(rows, axis=2)[:, :, -1, :]  # (O, n, K), sequential as the loop
-    const_size = np.add.accumulate(np.abs(rows), axis=2)[:, :, -1, :]
+    const_size = np.add.accumulate(sizes, axis=2)[:, :, -1, :]
     remaining = (t - np.arange(1, t + 1))[None, None, :, None]
-    u = (const[:, :, None, :] + (sums + remaining * hmax) / t) / e  # (O, n, t, K)
-    ceiling = np.array(fitness_ceiling(hmax, t))  # the tested point is min(u (+ guard), ceiling)
+    term = (sums + remaining * hmax) / t  # (O, n, t, K): this environment's own bound
+    if caps is not None:
+        term = np.minimum(term, cap)
+    u = (const[:, :, None, :] + term) / e
+    ceiling = np.array(fitness_ceiling(hmax, t, caps))  # tested: min(u (+ guard), ceiling)
     flat = np.minimum(u, ceiling).reshape(n_orders, n * t, n_obj)
     # the bar in force at each step overall (1-based global step g = p t + j + 1)
     versions = [(0, np.asarray(job.bar, dtype=np.float64).reshape(-1, n_obj))]
@@ -125,6 +135,14 @@ def first_dominated_in_orders(
         for index in np.flatnonzero(candidates[o]):
             p, j = divmod(int(index), t)
             size = (const_size[o, p] + (np.abs(sums[o, p, j]) + (t - j - 1) * abs_hmax) / t) / e
+            if caps is not None:  # the larger of the term's own size and its capped value's
+                size = (
+                    const_size[o, p]
+                    + np.maximum(
+                        (np.abs(sums[o, p, j]) + (t - j - 1) * abs_hmax) / t,
+                        np.abs(term[o, p, j]),
+                    )
+                ) / e
             guarded = np.minimum(
                 [
                     float(x) + accumulation_guard(float(m), ops)
@@ -147,6 +165,7 @@ def floor_steps(
     t: int,
     n_training: int,
     rule: str = STRICT,
+    caps: Sequence[float] | None = None,
 ) -> int:
     """The fewest single steps, from any environments in any order, after which some row of
     some bar could dominate the bound (rounding guard left out: only a lower limit is wanted).
@@ -156,6 +175,11 @@ def floor_steps(
     done; row ``b`` dominates once ``L_k`` exceeds ``need_k = t (K_k + n Hmax_k - e b_k)`` in
     every objective (or reaches it, under ``pareto``). The largest losses first give, per
     objective, the fewest steps; the most demanding objective decides for a row.
+
+    With a cap ``c_k <= Hmax_k`` an environment's bound ``min(c_k, (S + r Hmax_k) / t)`` is at
+    least ``c_k - sum max(0, c_k - h) / t`` over its steps done (each ``h >= c_k - max(0,
+    c_k - h)`` and each step to come ``Hmax_k >= c_k``): the same count with ``c_k`` in place
+    of ``Hmax_k`` is still a lower limit.
     """
     n = len(steps)
     total = n * t
@@ -163,6 +187,8 @@ def floor_steps(
         return 0
     h = np.array([s for env in steps for s in steps[env]], dtype=np.float64)  # (n t) x K
     hmax_arr = np.asarray(hmax, dtype=np.float64)
+    if caps is not None:
+        hmax_arr = np.minimum(hmax_arr, np.asarray(caps, dtype=np.float64))
     # losses are >= 0 by the bound's contract; clipping a rounding excess only lowers the floor
     losses = np.sort(np.maximum(hmax_arr[None, :] - h, 0.0), axis=0)[::-1]  # largest first
     reach = np.cumsum(losses, axis=0)  # reach[m - 1, k]: the m largest losses of objective k

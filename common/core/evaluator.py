@@ -32,9 +32,11 @@ from evo_iupg.common.core.accounting import variant_steps
 from evo_iupg.common.core.bound import (
     accumulation_guard,
     bound_from_known,
+    capped,
     env_bound,
     env_value,
     fitness_ceiling,
+    start_bound,
 )
 from evo_iupg.common.core.counterfactual import (
     FLOOR,
@@ -121,7 +123,7 @@ class _OtherEnvs:
     for bit: from 0.0, in training-set order, the excluded term skipped.
     """
 
-    def __init__(self, job: Job, hmax: list[float], abs_hmax: list[float]) -> None:
+    def __init__(self, job: Job, start: list[float], abs_hmax: list[float]) -> None:
         queued = set(job.envs)
         self.position = {env: i for i, env in enumerate(job.training_set)}
         rows: list[list[float]] = []
@@ -130,8 +132,8 @@ class _OtherEnvs:
             if env in job.known:
                 rows.append([float(x) for x in job.known[env]])
                 sizes.append([abs(x) for x in rows[-1]])
-            elif env in queued:
-                rows.append(hmax)
+            elif env in queued:  # at its start bound; sized at |Hmax|: its future rounds
+                rows.append(start)
                 sizes.append(abs_hmax)
             else:
                 raise ValueError(f"job {job.job_id}: environment {env} neither known nor queued")
@@ -195,7 +197,9 @@ def evaluate(
     t = task.steps_per_env
     e = len(job.training_set)
     ops = t + e + 6  # roundings any term of the bound passes through (docs/design.md)
-    ceiling = fitness_ceiling(hmax, t)  # no final fitness exceeds it: the guard stops there
+    caps = task.caps  # None: no objective capped (the hot loop then takes no min at all)
+    cap = list(caps) if caps is not None else [math.inf] * n_obj
+    ceiling = fitness_ceiling(hmax, t, caps)  # no final fitness exceeds it: the guard stops there
     bar = _Bar(job.bar if job.stoppable else np.zeros((0, n_obj)), n_obj, job.rule, ceiling)
     if not job.stoppable:
         bar_source = None  # re-evaluations of front members must never be cut short
@@ -215,7 +219,8 @@ def evaluate(
     polls = 0
 
     watched = bar_source is not None  # a live front may still arrive
-    others = _OtherEnvs(job, hmax, abs_hmax) if e > 1 else _NoOtherEnvs(n_obj)
+    start = [start_bound(h, c) for h, c in zip(hmax, cap, strict=True)]
+    others = _OtherEnvs(job, start, abs_hmax) if e > 1 else _NoOtherEnvs(n_obj)
     for position, env in enumerate(job.envs):
         const, const_size = others.excluding(env)
         sums = [0.0] * n_obj
@@ -268,19 +273,23 @@ def evaluate(
                             arrivals.append((polls, bar.rows))
                 if first_dominated is None and (watched or bar.count):
                     remaining = t - done
-                    u = [(const[k] + (sums[k] + remaining * hmax[k]) / t) / e for k in range(n_obj)]
+                    if caps is None:
+                        u = [
+                            (const[k] + (sums[k] + remaining * hmax[k]) / t) / e
+                            for k in range(n_obj)
+                        ]
+                    else:  # this environment's bound no higher than its cap
+                        u = [
+                            (const[k] + min((sums[k] + remaining * hmax[k]) / t, cap[k])) / e
+                            for k in range(n_obj)
+                        ]
                     # without the guard first: a guarded domination implies an unguarded one,
                     # so the guard is only worked out at the (one) step that may stop
                     if bar.may_dominate(u) and bar.dominates(np.minimum(u, ceiling)):
-                        # |u_k|'s terms: |C|_k, this environment's |S| and the rest at |Hmax|
+                        magnitude = current_magnitude(sums, remaining, t, hmax, abs_hmax, caps)
                         guarded = np.minimum(
                             [
-                                uk
-                                + accumulation_guard(
-                                    (const_size[k] + (abs(sums[k]) + remaining * abs_hmax[k]) / t)
-                                    / e,
-                                    ops,
-                                )
+                                uk + accumulation_guard((const_size[k] + magnitude[k]) / e, ops)
                                 for k, uk in enumerate(u)
                             ],
                             ceiling,
@@ -293,7 +302,7 @@ def evaluate(
             episode.close()
         steps[env] = done
         if finished and done == t:
-            values[env] = [env_value(s, t) for s in sums]
+            values[env] = [env_value(s, t, c) for s, c in zip(sums, cap, strict=True)]
             others.settle(env, values[env], [abs(x) for x in values[env]])
         else:
             if finished:
@@ -304,8 +313,8 @@ def evaluate(
             partial[env] = (sums, done)
             others.settle(
                 env,
-                [env_bound(s, done, t, h) for s, h in zip(sums, hmax, strict=True)],
-                [(abs(s) + (t - done) * a) / t for s, a in zip(sums, abs_hmax, strict=True)],
+                [env_bound(s, done, t, h, c) for s, h, c in zip(sums, hmax, cap, strict=True)],
+                current_magnitude(sums, t - done, t, hmax, abs_hmax, caps),
             )
             if stopped is None:
                 stopped = StopRecord(env=env, step=done, reason=STOP_WITHIN, bound=[])
@@ -315,7 +324,7 @@ def evaluate(
             break
 
     if stopped is not None:
-        u = bound_from_known({**job.known, **values}, partial, job.training_set, t, hmax)
+        u = bound_from_known({**job.known, **values}, partial, job.training_set, t, hmax, caps)
         stopped = StopRecord(stopped.env, stopped.step, stopped.reason, [float(x) for x in u])
     else:
         # exact per-environment values: coupled objectives are re-attributed, and known
@@ -323,6 +332,8 @@ def evaluate(
         exact = task.finish_values(
             {**job.known, **values}, {**job.known_extras, **extras}, job.training_set
         )
+        if caps is not None:  # a re-attributed value is capped as every other (idempotent)
+            exact = {i: capped(v, caps) for i, v in exact.items()}
         values = {i: v for i, v in exact.items() if i in queued or v != job.known.get(i)}
     by_order = (
         costs_by_order(task, job, recorded, {**job.known_extras, **extras}, arrivals, values)
@@ -370,6 +381,28 @@ def costs_by_order(
     costs[HINDSIGHT] = min(cost.values())
     bars = [job.bar, *(rows for _, rows in arrivals)]
     costs[FLOOR] = floor_steps(
-        recorded, job.known, bars, task.hmax, t, len(job.training_set), job.rule
+        recorded, job.known, bars, task.hmax, t, len(job.training_set), job.rule, task.caps
     )
     return costs
+
+
+def current_magnitude(
+    sums: Sequence[float],
+    remaining: int,
+    t: int,
+    hmax: Sequence[float],
+    abs_hmax: Sequence[float],
+    caps: Sequence[float] | None,
+) -> list[float]:
+    """Per objective, the magnitude the rounding guard sizes the current environment's term
+    by: ``(|S| + r |Hmax|) / t``, the same expression on absolute values. A capped term
+    ``min(x, cap)`` errs no more than ``x`` does (``min`` is exact and 1-Lipschitz), but the
+    sum it enters rounds relative to its own size, so the larger of the two is taken
+    (docs/design.md, "The rounding guard")."""
+    size = [(abs(s) + remaining * a) / t for s, a in zip(sums, abs_hmax, strict=True)]
+    if caps is None:
+        return size
+    return [
+        max(m, abs(min((s + remaining * h) / t, c)))
+        for m, s, h, c in zip(size, sums, hmax, caps, strict=True)
+    ]

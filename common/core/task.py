@@ -25,7 +25,7 @@ from importlib.metadata import entry_points
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
-from evo_iupg.common.core.bound import Objective
+from evo_iupg.common.core.bound import NO_CAP, Objective
 from evo_iupg.common.core.config import COMMON_FIELDS, CROWDING_FIELDS, PARETO_FIELDS, Field
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.genome import BoxSpace
@@ -80,6 +80,26 @@ class Task(ABC):
         hmax = np.array([o.hmax for o in self.objectives], dtype=np.float64)
         hmax.flags.writeable = False
         return hmax
+
+    def coupled_objectives(self) -> tuple[int, ...]:
+        """Indices of the objectives that couple environments (the arm's A): their
+        per-environment values are only attributed once every environment is simulated, so a
+        per-environment cap cannot bound them while they stream, and they are never capped.
+        A task that couples environments and names none has all of them taken as coupled."""
+        return tuple(range(len(self.objectives))) if self.couples_environments else ()
+
+    @functools.cached_property
+    def caps(self) -> tuple[float, ...] | None:
+        """Per objective, the value each environment's value is capped at (``--set
+        cap=threshold``: its success threshold; ``inf`` for an objective without a threshold or
+        one that couples environments), or ``None`` without caps (the default)."""
+        if self.config.get("cap", "none") != "threshold":
+            return None
+        coupled = set(self.coupled_objectives())
+        return tuple(
+            float(o.threshold) if o.threshold is not None and k not in coupled else NO_CAP
+            for k, o in enumerate(self.objectives)
+        )
 
     def thresholds(self) -> np.ndarray:
         """Per-objective success thresholds on per-environment values."""

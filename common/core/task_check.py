@@ -75,6 +75,8 @@ def check_task(task: Task, genomes: int = 2, seed: int = 0) -> list[str]:
                     problems += _check_repeat(
                         task, genome, decoded, env, seed, g, rng, envs, firsts[env]
                     )
+            if envs[-1] in firsts:
+                problems += _check_coupling(task, genome, envs, seed, g, firsts[envs[-1]][0])
         try:
             problems += task.own_checks()
         except Exception as exc:
@@ -140,6 +142,40 @@ def _check_repeat(
     if run_one(task, decoded, env, seed, g)[0] != first:
         problems.append("a genome does not survive encode_genome/decode_genome")
     return problems
+
+
+def _check_coupling(
+    task: Task, genome: Any, envs: list[int], seed: int, g: int, alone: list
+) -> list[str]:
+    """An objective the task does not declare coupled (``Task.coupled_objectives``) must
+    yield the same contributions in an environment whatever ran before it: its
+    per-environment value is then its own, which the bound and a cap rely on. The last
+    environment run after the first, against the last run alone."""
+    if task.algorithm != "pareto" or len(envs) < 2:
+        return []
+    first, last = envs[0], envs[-1]
+    after: list[tuple[float, ...]] = []
+
+    def keep(env: int, h: Any) -> None:
+        if env == last:
+            after.append(tuple(h))
+
+    job = Job(0, g, genome, 0, 0, (first, last), (first, last), stoppable=False)
+    try:
+        evaluate(task, job, seed, _NO_STOPPING, on_step=keep)
+    except Exception as exc:
+        return [f"env {last}: an episode after env {first} raised {one_line(exc)}"]
+    if run_one(task, genome, last, seed, g)[0] != alone:
+        return []  # not deterministic: the repeat check says so, and nothing else can be told
+    coupled = set(task.coupled_objectives())
+    names = [o.name for o in task.objectives]
+    return [
+        f"objective {k} ({names[k]}): its contributions in env {last} change when env {first} "
+        "ran before it, but the task does not list it in coupled_objectives (its bound and a "
+        "cap=threshold would then be wrong)"
+        for k in range(len(names))
+        if k not in coupled and [h[k] for h in after] != [h[k] for h in alone]
+    ]
 
 
 def _same(a: object, b: object) -> bool:

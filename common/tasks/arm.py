@@ -384,6 +384,9 @@ class ArmTask(SimulatedTask):
             yield tuple(full[k] for k in selected)
         return {"hidden": hidden}
 
+    def coupled_objectives(self) -> tuple[int, ...]:
+        return (self.selected.index(1),) if 1 in self.selected else ()
+
     def finish_values(
         self,
         values: dict[int, list[float]],

@@ -47,7 +47,7 @@ from evo_iupg.common.core.task import Episode, Task
 from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
 
 EXTRA_HINT = "pip install -e '.[gym]' (gymnasium and mo-gymnasium)"
-LINEAR_RANGE = (-8.0, 8.0)
+LINEAR_RANGE = 8.0  # the linear policy's default gene range: [-8, 8]
 
 log = logging.getLogger("evo.gym")
 
@@ -63,6 +63,7 @@ def import_gymnasium() -> Any:
     gym.logger.min_level = gym.logger.ERROR
     with contextlib.suppress(ImportError):
         importlib.import_module("mo_gymnasium")  # registers the mo-* ids
+    importlib.import_module("evo_iupg.common.tasks.targets")  # registers evo_iupg/Targets-v0
     return gym
 
 
@@ -245,6 +246,14 @@ class GymTask(Task):
         "policy": Field(str, "ctrnn", help="ctrnn or linear", check=one_of("ctrnn", "linear")),
         "policy.hidden": Field(int, 2, 0, 256, "CTRNN neurons besides the output neurons"),
         "policy.dt": Field(float, 0.05, 1e-4, 10.0, "CTRNN integration step per env step (s)"),
+        "policy.range": Field(
+            float,
+            LINEAR_RANGE,
+            1e-3,
+            1e6,
+            "linear policy: every weight and bias in [-range, range] (mutation's spread is the "
+            "square root of the range's width, III-E)",
+        ),
     }
     presets: ClassVar[dict[str, dict[str, Any]]] = {
         "paper": {"population": 200, "steps_per_env": 500, "mutation_rate": 0.05},
@@ -297,10 +306,11 @@ class GymTask(Task):
             self.space = self._shape.space()
         else:
             self._shape = None
+            width = float(config["policy.range"])
             self.space = BoxSpace.of(
                 [
-                    GeneBlock("w", sensors * s.act_size, *LINEAR_RANGE),
-                    GeneBlock("b", s.act_size, *LINEAR_RANGE),
+                    GeneBlock("w", sensors * s.act_size, -width, width),
+                    GeneBlock("b", s.act_size, -width, width),
                 ]
             )
         self._sensors = sensors
