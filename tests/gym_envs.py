@@ -102,3 +102,41 @@ def corridor_task_class():
 
 
 CorridorTask = corridor_task_class()
+
+
+class NeedsAPackage(Corridor):
+    """Made only where a package that does not exist is installed (a missing extra)."""
+
+    def __init__(self, **kw):
+        import evo_iupg_no_such_package  # noqa: F401
+
+        super().__init__(**kw)
+
+
+class FlatReward(Corridor):
+    """Declares a reward_space whose second objective has lo = hi (a constant penalty)."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.reward_space = gym.spaces.Box(np.array([0.0, -1.0]), np.array([1.0, -1.0]))
+
+    def step(self, action):
+        obs, _, out, truncated, info = super().step(action)
+        return obs, np.array([1.0, -1.0]), out, truncated, info
+
+
+class Grumbles(Corridor):
+    """Warns on construction, as gymnasium's spaces do when they cast bounds."""
+
+    def __init__(self, **kw):
+        import warnings
+
+        warnings.warn(
+            "Box high's precision lowered by casting to float32", UserWarning, stacklevel=2
+        )
+        super().__init__(**kw)
+
+
+gym.register(id="NeedsAPackage-v0", entry_point="gym_envs:NeedsAPackage")
+gym.register(id="FlatReward-v0", entry_point="gym_envs:FlatReward")
+gym.register(id="Grumbles-v0", entry_point="gym_envs:Grumbles")

@@ -371,3 +371,30 @@ def test_replay_draws_a_gif_of_environment_0_the_one_the_task_probed_first(tmp_p
     res = evo("replay", str(out), "--gif", str(gif), "--env", "0", cwd=HERE)
     assert res.returncode == 0, res.stderr
     assert gif.read_bytes()[:3] == b"GIF"
+
+
+def test_a_missing_package_is_named_with_its_install_command_not_as_a_config_error(tmp_path):
+    res = evo("check", "gym", "--set", "env_id=gym_envs:NeedsAPackage-v0", "--set",
+              "reward_bounds=0,1", cwd=HERE)  # fmt: skip
+    assert res.returncode == 2
+    line = res.stderr.strip().splitlines()[-1]
+    assert "evo_iupg_no_such_package" in line and "pip install evo_iupg_no_such_package" in line
+    assert "config key" not in line
+
+
+def test_a_degenerate_declared_reward_range_names_the_objective_and_the_override():
+    with pytest.raises(BadInput, match=r"degenerate reward range for objective 1.*reward_bounds"):
+        gym_task(env_id="gym_envs:FlatReward-v0")
+    task = gym_task(env_id="gym_envs:FlatReward-v0", reward_bounds="0,1,-2,0")  # overridden
+    assert len(task.objectives) == 2
+    task.close()
+
+
+def test_an_environments_warnings_are_said_once_per_run_through_the_log(tmp_path):
+    res = evo("run", "gym", "--preset", "tiny", "--workers", "0", "--set",
+              "env_id=gym_envs:Grumbles-v0", "--set", "reward_bounds=0,1", "--set",
+              "environments=3", "--out", str(tmp_path / "g"), cwd=HERE)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    said = [line for line in res.stderr.splitlines() if "precision lowered" in line]
+    assert len(said) == 1, res.stderr  # one line, though three instances were made
+    assert "UserWarning" not in res.stderr and "warnings.warn" not in res.stderr

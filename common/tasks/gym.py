@@ -31,6 +31,7 @@ import importlib
 import json
 import logging
 import os
+import re
 import sys
 import warnings
 from collections.abc import Iterator, Mapping
@@ -47,6 +48,7 @@ from evo_iupg.common.core.task import Episode, Task
 from evo_iupg.common.tasks.ctrnn import CTRNN, CTRNNShape
 
 EXTRA_HINT = "pip install -e '.[gym]' (gymnasium and mo-gymnasium)"
+MUJOCO_HINT = "pip install -e '.[mujoco]' (gymnasium[mujoco])"
 LINEAR_RANGE = 8.0  # the linear policy's default gene range: [-8, 8]
 
 log = logging.getLogger("evo.gym")
@@ -78,9 +80,16 @@ def make_env(
     if env_id.startswith("mo-") and "mo_gymnasium" not in sys.modules:
         raise BadInput(f"env_id {env_id!r} is an MO-Gymnasium environment: {EXTRA_HINT}")
     try:
-        return gym.make(
-            env_id, max_episode_steps=steps, disable_env_checker=True, **dict(kwargs), **extra
-        )
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            env = gym.make(
+                env_id, max_episode_steps=steps, disable_env_checker=True, **dict(kwargs), **extra
+            )
+        for warning in said:
+            warn_once(f"{env_id}: {warning.message}")
+        return env
+    except (ImportError, gym.error.DependencyNotInstalled) as exc:
+        raise BadInput(missing_package(gym, env_id, exc)) from None
     except gym.error.Error as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BadInput(f"config key 'env_id': {env_id!r}: {first}") from None
@@ -91,6 +100,40 @@ def make_env(
         raise BadInput(
             f"config key 'env_id': cannot make {env_id!r}{where}: {one_line(exc)}"
         ) from None
+
+
+_SAID: set[str] = set()
+
+
+def warn_once(message: str) -> None:
+    """A warning of gymnasium's or an environment's, through the run's one-line warning
+    channel (the ``evo.gym`` log), once per process whatever the instance that raised it."""
+    line = one_line_text(message)
+    if line not in _SAID:
+        _SAID.add(line)
+        log.warning("%s", line)
+
+
+def one_line_text(message: str) -> str:
+    """The first line of a message, without gymnasium's terminal colour codes."""
+    first = str(message).strip().splitlines()[0] if str(message).strip() else ""
+    return re.sub(r"\x1b\[[0-9;]*m", "", first)
+
+
+def missing_package(gym: Any, env_id: str, exc: BaseException) -> str:
+    """One line for an environment that cannot be made for want of a package: the package,
+    and the command that installs it (MuJoCo environments: the project's ``[mujoco]`` extra)."""
+    spec = gym.envs.registry.get(env_id)
+    entry = str(getattr(spec, "entry_point", "") or "")
+    name = getattr(exc, "name", None)
+    what = f"the package {name!r}" if name else "a package"
+    if "mujoco" in entry:
+        hint = MUJOCO_HINT
+    elif name:
+        hint = f"pip install {name.split('.')[0]}"
+    else:
+        hint = "install what the message names"
+    return f"{env_id} needs {what}, which is not installed ({one_line_text(str(exc))}): {hint}"
 
 
 def reward_bounds(
@@ -122,6 +165,15 @@ def reward_bounds(
             )
         lo = np.asarray(space_lo, dtype=np.float64).ravel()
         hi = np.asarray(space_hi, dtype=np.float64).ravel()
+        flat = np.flatnonzero(hi <= lo)
+        if flat.size:
+            k = int(flat[0])
+            pairs = ",".join(f"{a:g},{b:g}" for a, b in zip(lo, hi, strict=True))
+            raise BadInput(
+                f"{env_id} declares a degenerate reward range for objective {k} (its "
+                f"reward_space gives lo = {lo[k]:g}, hi = {hi[k]:g}): override it with "
+                f"reward_bounds, lo,hi per objective (now {pairs})"
+            )
     if np.any(hi <= lo):
         raise BadInput("config key 'reward_bounds': every objective needs lo < hi")
     return lo, hi
@@ -368,10 +420,17 @@ class GymTask(Task):
                 # off-screen frames only: no window, no sound device (SDL asks for both)
                 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
                 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+                if self._is_mujoco() and not os.environ.get("DISPLAY"):
+                    # GLFW needs a display; EGL renders off-screen (docs/tasks.md)
+                    os.environ.setdefault("MUJOCO_GL", "egl")
                 extra = {"render_mode": "rgb_array"}
             env = make_env(self._gym, self.env_id, kwargs, self.steps_per_env, env_id, **extra)
             self._envs[env_id] = env
         return env
+
+    def _is_mujoco(self) -> bool:
+        spec = self._gym.envs.registry.get(self.env_id)
+        return "mujoco" in str(getattr(spec, "entry_point", "") or "")
 
     def policy(self, genome: np.ndarray) -> Any:
         if self._shape is not None:
@@ -451,7 +510,15 @@ class GymTask(Task):
         from PIL import Image
 
         env = self._rendered
-        frame = env.render() if env is not None and env.render_mode else None
+        try:
+            frame = env.render() if env is not None and env.render_mode else None
+        except Exception as exc:  # MuJoCo without an OpenGL platform raises a FatalError
+            if self._is_mujoco() and "OpenGL" in str(exc):
+                raise BadInput(
+                    f"{self.env_id} cannot render here ({one_line(exc)}): set MUJOCO_GL=egl "
+                    "(or osmesa, with its library installed) and run again"
+                ) from None
+            raise
         if frame is None:
             raise BadInput(f"{self.env_id} renders no rgb_array frames")
         image = Image.fromarray(np.asarray(frame, dtype=np.uint8)).resize((width, height))
