@@ -271,3 +271,22 @@ def test_bad_objective_subsets_are_rejected(bits, tmp_path):
         "run", "arm", "--preset", "tiny", "--set", f"objectives={bits}", "--out", str(tmp_path)
     )
     assert res.returncode == 2 and "objectives" in res.stderr
+
+
+def test_the_small_preset_the_readme_suggests_conquers_and_stops_within_a_few_evaluations(
+    tmp_path,
+):
+    """`evo run arm --preset small` must show the method at work: its preset evolves A alone,
+    which conquers environments at once (seed 1: the first within 1 evaluation, the third by
+    11) and stops children from the fifth evaluation on. The first 30 evaluations, serially."""
+    out = tmp_path / "small"
+    budget = ["--set", "budget.wall_s=0", "--set", "budget.evaluations=30"]
+    res = evo("run", "arm", "--preset", "small", "--seed", "1", "--workers", "0", "--quiet",
+              *budget, "--out", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["objectives"] == "010"
+    assert len(summary["conquered"]) >= 1
+    assert summary["stopped_evaluations"] > 0
+    assert summary["steps_simulated"] < summary["steps_by_variant"]["ws0bs0"]
