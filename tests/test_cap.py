@@ -286,3 +286,28 @@ def test_every_order_of_a_capped_run_costs_what_the_full_capped_run_counted_for_
         assert cut["front_history_sha256"] == full["front_history_sha256"], order
         assert cut["steps_simulated"] == by_order[order], order
     assert by_order["floor"] <= by_order["hindsight"] <= min(by_order[o] for o in ORDER_NAMES)
+
+
+def test_a_distributed_capped_run_caps_every_value_its_workers_return_and_stops_some(tmp_path):
+    """Workers build the task from the run's config, so they cap as the master does: no
+    logged per-environment value exceeds its threshold, and stopping acted."""
+    from cli_runner import evo
+
+    out = tmp_path / "dist"
+    sets = ["--set", "cap=threshold", "--set", "thresholds=0.2,0.15,0.2"]  # small's: some stop
+    res = evo("run", "quadruped", "--preset", "tiny", "--seed", "4", "--workers", "2", "--quiet",
+              *sets, "--set", "budget.evaluations=120", "--out", str(out), timeout=240)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    config = json.loads((out / "config.json").read_text())["config"]
+    caps = config["thresholds"]
+    values = [
+        v
+        for line in (out / "events.jsonl").read_text().splitlines()
+        if (e := json.loads(line)).get("type") == "evaluation"
+        for v in (e.get("values") or {}).values()
+    ]
+    assert values and all(x <= c for row in values for x, c in zip(row, caps, strict=True))
+    assert any(x == c for row in values for x, c in zip(row, caps, strict=True))  # the cap bit
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped_evaluations"] > 0
+    assert summary["steps_by_variant"]["ws1bs1"] < summary["steps_by_variant"]["ws0bs0"]
