@@ -535,7 +535,7 @@ def replay(
 def report(
     run_dirs: Annotated[
         list[Path],
-        typer.Argument(help="run directories, a campaign directory, or symreg cost tables"),
+        typer.Argument(help="run directories, campaign directories, or symreg cost tables"),
     ],
     out: Annotated[
         Path | None,
@@ -560,10 +560,12 @@ def report(
         ),
     ] = False,
 ) -> None:
-    """Figures (PNG, SVG) and a text summary of each run; with several robot runs, or a
-    campaign directory (campaign.json), the cost of shaping per task and stopping variant
-    across them: report.md with Table II and the success rates, Fig. 5 per task, Fig. 6 (from
-    each run's summary.json and cost.json, or its events; a missing cost.json is written).
+    """Figures (PNG, SVG) and a text summary of each run; with several robot runs, or
+    campaign directories (campaign.json), the cost of shaping per task and stopping variant
+    across them: report.md with Table II and the success rates, Fig. 5 per task, Fig. 6 and
+    the cost model (cost_model.json: slopes of environments per genome against k,
+    Kaplan-Meier medians of the cost to conquer k), from each run's summary.json and
+    cost.json, or its events (a missing cost.json is written).
     Symreg runs and cost tables (bench/symreg_paper.py's, or a directory of them) get Fig. 7:
     the cost per generation with and without stopping over seeds, fits, intervals, hashes."""
     import shlex
@@ -606,7 +608,11 @@ def _write_reports(
     """Write what ``evo report`` writes for ``run_dirs``; the Fig. 7 results it checked."""
     from evo_iupg.master.analysis.costs import is_cost_source, is_run_dir
     from evo_iupg.master.analysis.generations import write_fig7
-    from evo_iupg.master.analysis.shaping import write_campaign_report, write_runs_report
+    from evo_iupg.master.analysis.shaping import (
+        write_campaign_report,
+        write_campaigns_report,
+        write_runs_report,
+    )
     from evo_iupg.master.analysis.sources import is_campaign_dir
     from evo_iupg.master.report import write_report
     from evo_iupg.master.rundir import EVENTS
@@ -614,11 +620,20 @@ def _write_reports(
     campaigns = [p for p in run_dirs if is_campaign_dir(p)]
     fig7_results = []
     if campaigns:
-        if len(run_dirs) > 1:
-            raise BadInput(f"{campaigns[0]}: a campaign directory is reported on its own")
-        text, paths, fig7_results = write_campaign_report(
-            campaigns[0], out, command, depth, curve_runs
-        )
+        if len(campaigns) < len(run_dirs):
+            raise BadInput(
+                f"{campaigns[0]}: a campaign directory is reported on its own or with other "
+                "campaign directories, not with run directories"
+            )
+        if len(campaigns) == 1:
+            text, paths, fig7_results = write_campaign_report(
+                campaigns[0], out, command, depth, curve_runs
+            )
+        else:
+            text, paths, fig7_results = write_campaigns_report(
+                campaigns, out or Path("report"), command, depth, curve_runs
+            )
+
         print(text, end="")
         for path in paths:
             print(path)

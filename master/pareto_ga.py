@@ -352,8 +352,15 @@ class ParetoShapingGA(Search):
         self.counters.account(len(job.envs), result)
         if result.epoch != self.epoch:
             self.counters.discarded_results += 1
-            # its steps are counted: the log sums to the summary
-            self._log_drop(result, "stale epoch", steps_simulated=result.steps_simulated)
+            # its steps are counted: the log sums to the summary; every variant counts it
+            # too, so its event says what it ran and where its bound was first dominated
+            self._log_drop(
+                result,
+                "stale epoch",
+                steps_simulated=result.steps_simulated,
+                envs=list(job.envs),
+                first_dominated=list(result.first_dominated) if result.first_dominated else None,
+            )
             if member.genome_id == result.genome_id:
                 self._make_stale(slot)
             self.check_budget()

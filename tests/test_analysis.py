@@ -18,6 +18,7 @@ from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Stopping
 from evo_iupg.master.analysis.costs import (
     COST_FILE,
+    EPOCH_KEYS,
     FRONT_KEYS,
     RUN_TOTAL_KEYS,
     SAVEABLE_KEYS,
@@ -758,7 +759,7 @@ def test_the_cost_file_holds_what_the_report_needs_of_a_run(robot_runs):
     for key, d in robot_runs.items():
         table, summary = read(d / COST_FILE), read(d / "summary.json")
         assert sorted(table) == sorted(
-            (*SHAPING_KEYS, *RUN_TOTAL_KEYS, *FRONT_KEYS, *SAVEABLE_KEYS)
+            (*SHAPING_KEYS, *RUN_TOTAL_KEYS, *FRONT_KEYS, *SAVEABLE_KEYS, *EPOCH_KEYS)
         )
         assert all(table[k] == summary[k] for k in RUN_TOTAL_KEYS)
         # what was saveable: only a run without stopping knows it

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_runner import evo
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.report import (
     draw_fig3,
@@ -66,7 +67,10 @@ def assert_images(paths: list[Path], stem: str) -> None:
 def test_pareto_run_gets_fig3_and_summary(pareto_run):
     run_dir, summary = pareto_run
     paths = write_report(run_dir)
-    assert [p.name for p in paths] == ["fig3.png", "fig3.svg", "summary.txt"]
+    assert [p.name for p in paths] == [
+        *("fig3.png", "fig3.svg", "hypervolume.png", "hypervolume.svg", "front.png", "front.svg"),
+        "summary.txt",
+    ]
     assert all(p.parent == run_dir / "report" and p.stat().st_size > 0 for p in paths)
     assert_images(paths, "fig3")
     text = (run_dir / "report" / "summary.txt").read_text(encoding="utf-8")
@@ -357,3 +361,25 @@ def test_fig3_draws_grey_reference_lines_and_names_its_window(quadruped_run):
         grey = [line for line in ax.get_lines() if line.get_label() == label]
         assert len(grey) == 1 and grey[0].get_color() == "0.6"
         assert np.array_equal(grey[0].get_ydata(), reference)
+
+
+def test_a_campaign_of_symreg_runs_with_stopping_only_gets_each_runs_savings(tmp_path):
+    """No seed has a run without stopping, so there is no Fig. 7; every run still records all
+    four variants' costs, and the report prints them per run and says what Fig. 7 needs."""
+    plan = tmp_path / "plan.toml"
+    plan.write_text('seeds = [1, 2]\npreset = "tiny"\n[[runs]]\ntask = "symreg"\n')
+    camp = tmp_path / "camp"
+    res = evo("campaign", str(plan), "--out", str(camp), "--workers", "0", "--quiet")
+    assert res.returncode == 0, res.stderr
+    res = evo("report", str(camp), "--out", str(tmp_path / "rep"))
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Savings per run" in text and 'stopping = ["none", "both"]' in text
+    rows = [line for line in text.splitlines() if line.startswith("| symreg-tiny-s")]
+    assert len(rows) == 2
+    for row in rows:
+        name = row.split("|")[1].strip()
+        summary = json.loads((camp / "runs" / name / "summary.json").read_text())
+        full = summary["steps_by_variant"]["ws0bs0"]
+        both = 100.0 * (1.0 - summary["steps_by_variant"]["ws1bs1"] / full)
+        assert f"| {full} |" in row and f"{both:.1f} %" in row

@@ -9,7 +9,8 @@ symreg run directories).
   every evaluation records where its bound first became dominated), the cumulative CPU seconds
   and evaluations; per training-set size the init/child evaluations and the environments they
   started, both as the run ran and as each variant would have (``accounting.envs_by_variant``
-  over each evaluation's ``first_dominated``).
+  over each evaluation's ``first_dominated``); per epoch the rows of the cost model
+  (``epochs``: :func:`~evo_iupg.master.analysis.epochs.epoch_rows`).
 - Crowding runs (symreg): the Fig. 7 table of :func:`cost_table` (the format of
   bench/symreg_paper.py).
 
@@ -27,6 +28,7 @@ from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.jobs import STOPPING_NAMES, Stopping
 from evo_iupg.common.core.task import load_task_class
+from evo_iupg.master.analysis.epochs import LATER_KEYS, checked_epochs, epoch_rows
 from evo_iupg.master.pruners import outcomes_from_json, outcomes_to_json, run_pruner_table
 from evo_iupg.master.rundir import BEST, CONFIG, EVENTS, SUMMARY, atomic_write_json, read_json
 
@@ -81,6 +83,10 @@ FRONT_KEYS = ("objective_names", "front_best")
 #: tables written before these keys existed): the steps ws1bs1 would have simulated under each
 #: environment order, hindsight and the floor; and the unsafe pruners replayed on its traces
 SAVEABLE_KEYS = ("steps_by_order", "pruners")
+#: the per-epoch rows of the cost model (``epochs.epoch_rows``; None when the events lack what
+#: they need, and absent from tables written before the key existed: the cost model then
+#: works from envs_per_genome)
+EPOCH_KEYS = ("epochs",)
 
 
 def _objective_names(spec: dict[str, Any]) -> list[str] | None:
@@ -125,6 +131,8 @@ def cost_table(run_dir: Path) -> dict[str, Any]:
         "best_error": [e.get("best_error") for e in gens],
         "front_history_sha256": run.summary.get("front_history_sha256"),
         "wall_s": round(float(run.summary.get("wall_s", math.nan)), 1),
+        # every variant's whole cost (exact counterfactuals): a run's savings without its pair
+        "steps_by_variant": run.summary.get("steps_by_variant"),
     }
     return checked_table(table, str(run.run_dir))
 
@@ -308,8 +316,18 @@ def shaping_cost_table(run_dir: Path) -> dict[str, Any]:
         "envs_per_genome": envs_per_genome(run.events),
         "steps_by_order": by_order,
         "pruners": _pruners(run.events, stopping, config),
+        "epochs": _epochs(run.events, config),
     }
     return checked_shaping_table(table, str(run.run_dir))
+
+
+def _epochs(events: list[dict[str, Any]], config: dict[str, Any]) -> dict[str, Any] | None:
+    from evo_iupg.master.report import evaluations, steps_per_env_of
+
+    steps_per_env = config.get("steps_per_env")
+    if not isinstance(steps_per_env, int):
+        steps_per_env = steps_per_env_of(evaluations(events))
+    return epoch_rows(events, steps_per_env, str(config.get("dominance", "strict")))
 
 
 def _pruners(events: list[dict[str, Any]], stopping: Any, config: dict[str, Any]) -> Any:
@@ -367,6 +385,7 @@ def checked_shaping_table(table: Any, where: str) -> dict[str, Any]:
             outcomes_from_json(table["pruners"])
         except ValueError as exc:
             raise BadInput(f"{where}: pruners: {exc}") from None
+    checked_epochs(table.get("epochs"), where)
     best, names = table.get("front_best"), table.get("objective_names")
     if best is not None and not _numbers(best, len(best)):
         raise BadInput(f"{where}: front_best is not a list of numbers")
@@ -440,8 +459,9 @@ def load_run_costs(run_dir: Path, cache: bool = True) -> dict[str, Any]:
     """The cost table of a finished run directory: its cost.json when that belongs to its
     summary.json (same front_history_sha256) and is whole, else rebuilt from events.jsonl (and,
     with ``cache``, written as cost.json if the directory is writable). BadInput when neither.
-    A Pareto-GA table written before SAVEABLE_KEYS existed is whole enough without its events
-    (the report leaves those cells out) and is rebuilt where they are kept."""
+    A Pareto-GA table written before SAVEABLE_KEYS or EPOCH_KEYS existed is whole enough
+    without its events (the report leaves those cells out) and is rebuilt where they are
+    kept."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise BadInput(f"{run_dir}: run directory does not exist")
@@ -452,10 +472,15 @@ def load_run_costs(run_dir: Path, cache: bool = True) -> dict[str, Any]:
     has_events = (run_dir / EVENTS).is_file()
     if path.is_file():
         table = checked_cost_file(read_json(path), str(path))
-        outdated = table.get("kind") == "shaping" and (
-            not set(SAVEABLE_KEYS) <= table.keys()
-            or (bool(table["steps_by_order"]) and "steps_by_order" not in table["conquered"])
-        )
+        epochs = table.get("epochs") or {}
+        if table.get("kind") == "shaping":
+            outdated = (
+                not set(SAVEABLE_KEYS + EPOCH_KEYS) <= table.keys()
+                or (bool(table["steps_by_order"]) and "steps_by_order" not in table["conquered"])
+                or (bool(epochs) and not set(LATER_KEYS) <= epochs.keys())
+            )
+        else:  # a symreg table from before it carried every variant's cost
+            outdated = "steps_by_variant" not in table
         if table["front_history_sha256"] == summary.get("front_history_sha256") and not (
             outdated and has_events
         ):

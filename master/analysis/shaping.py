@@ -32,6 +32,7 @@ import numpy as np
 from evo_iupg.common.core.accounting import VARIANTS
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.task import load_task_class
+from evo_iupg.master.analysis.cost_report import cost_model, cost_model_lines, write_cost_model
 from evo_iupg.master.analysis.formatting import counted, poly_text, sci
 from evo_iupg.master.analysis.generations import DepthResult, write_fig7_tables
 from evo_iupg.master.analysis.saveable import saveable_lines
@@ -39,6 +40,7 @@ from evo_iupg.master.analysis.sources import (
     RunCosts,
     Sources,
     load_campaign,
+    load_campaigns,
     load_run_dirs,
     status_text,
 )
@@ -661,7 +663,10 @@ def shaping_text(
     f: Fig6 | None,
     command: str,
     notes: list[str] = (),
+    sections: list[str] = (),
 ) -> str:
+    """report.md: the sources, the summary of a2 and the success rates, each task's tables,
+    Fig. 6, then ``sections`` (lines: the cost model's)."""
     reported = len(sources.runs)
     lines = [
         "# Cost of shaping per stopping variant (Bongard 2011, Table II, Fig. 5, Fig. 6)",
@@ -694,6 +699,8 @@ def shaping_text(
             lines += ["", *task_text(r)]
         if f is not None:
             lines += ["", *fig6_lines(results, f)]
+    if sections:
+        lines += ["", *sections]
     return "\n".join(lines) + "\n"
 
 
@@ -770,6 +777,39 @@ def draw_fig6(f: Fig6) -> Any:
     return fig
 
 
+def crowding_savings_lines(runs: list[RunCosts]) -> list[str]:
+    """The savings of each crowding (symreg) run against no stopping, from the exact
+    counterfactuals every run records: a table that needs no run without stopping."""
+    rows = []
+    for r in runs:
+        by_variant = r.table.get("steps_by_variant")
+        if not isinstance(by_variant, dict) or not by_variant.get("ws0bs0"):
+            continue
+        full = by_variant["ws0bs0"]
+        saved = " | ".join(
+            f"{100.0 * (1.0 - by_variant[v] / full):.1f} %" for v in ("ws1bs0", "ws0bs1", "ws1bs1")
+        )
+        steps, errors = r.table.get("steps") or [None], r.table.get("best_error") or [None]
+        error = errors[-1]
+        rows.append(
+            f"| {r.name} | {r.table.get('seed')} | {r.table.get('stopping')} "
+            f"| {len(r.table.get('generation') or [])} | {steps[-1]} | {full} "
+            f"| {saved} "
+            f"| {'-' if error is None else f'{float(error):.4g}'} |"
+        )
+    if not rows:
+        return []
+    return [
+        "",
+        "## Savings per run (symreg: point evaluations against no stopping)",
+        "",
+        "| run | seed | stopping | generations | point evaluations | without stopping "
+        "| saved: ws1bs0 | ws0bs1 | ws1bs1 | best error |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+    ]
+
+
 # -------------------------------------------------------------------------- writing
 def write_shaping_report(
     sources: Sources,
@@ -778,7 +818,8 @@ def write_shaping_report(
     depth: int | None = None,
     curve_runs: CurveRuns = CurveRuns(),
 ) -> tuple[str, list[Path], list[DepthResult]]:
-    """report.md, fig5-<task>.png/.svg per task and fig6.png/.svg for the Pareto-GA runs of
+    """report.md, fig5-<task>.png/.svg per task, fig6.png/.svg and the cost model
+    (cost_model.json, cost-model-<task>.png/.svg: ``cost_report``) for the Pareto-GA runs of
     ``sources`` (curves over the runs ``curve_runs`` says); Fig. 7 (fig7.*) for its symreg
     runs. Returns the text, the paths written and Fig. 7's per-depth results
     (check their ``mismatches``)."""
@@ -811,6 +852,10 @@ def write_shaping_report(
             if depth is not None:
                 raise
             notes.append(f"{tasks}: {counted(len(crowding), 'run')} left out of Fig. 7 ({exc})")
+            notes.append(
+                "Fig. 7 compares each seed's run without stopping to its run with it: give "
+                'the plan stopping = ["none", "both"] (the savings per run are below)'
+            )
     elif depth is not None:
         raise BadInput("--depth applies to Fig. 7: these runs hold no symreg run")
     elif crowding:  # crowding tasks other than symreg: Fig. 7 is per target depth
@@ -821,7 +866,16 @@ def write_shaping_report(
             written += _save(draw_fig5(r), out_dir, f"fig5-{r.slug}")
     if f6 is not None and f6.sizes.size:
         written += _save(draw_fig6(f6), out_dir, "fig6")
-    text = shaping_text(sources, results, f6, command, notes)
+    sections: list[str] = []
+    if results:
+        model = cost_model(
+            [(r.label, r.slug, [(run.name, run.table) for run in r.seed_runs]) for r in results],
+            command,
+        )
+        written += write_cost_model(model, out_dir)
+        sections = cost_model_lines(model)
+    sections = [*crowding_savings_lines(crowding), *sections]
+    text = shaping_text(sources, results, f6, command, notes, sections)
     (out_dir / REPORT_FILE).write_text(text, encoding="utf-8", errors=PATH_BYTES)
     written.append(out_dir / REPORT_FILE)
     return text, written, fig7
@@ -838,6 +892,19 @@ def write_campaign_report(
     CAMPAIGN_DIR/report)."""
     out = Path(out_dir) if out_dir is not None else Path(campaign_dir) / "report"
     return write_shaping_report(load_campaign(campaign_dir), out, command, depth, curve_runs)
+
+
+def write_campaigns_report(
+    campaign_dirs: list[Path],
+    out_dir: Path,
+    command: str,
+    depth: int | None = None,
+    curve_runs: CurveRuns = CurveRuns(),
+) -> tuple[str, list[Path], list[DepthResult]]:
+    """:func:`write_shaping_report` of the done runs of several campaign directories."""
+    return write_shaping_report(
+        load_campaigns(campaign_dirs), Path(out_dir), command, depth, curve_runs
+    )
 
 
 def write_runs_report(

@@ -77,6 +77,25 @@ def load_campaign(campaign_dir: Path) -> Sources:
     return Sources(description, runs, dict(left_out), len(data["runs"]))
 
 
+def load_campaigns(campaign_dirs: list[Path]) -> Sources:
+    """The done runs of several campaign directories as the runs of one report; a run name
+    that two campaigns share is labelled by its campaign directory too."""
+    loaded = [(Path(d), load_campaign(d)) for d in campaign_dirs]
+    if len({d.resolve() for d, _ in loaded}) < len(loaded):
+        raise BadInput("a campaign directory is given twice")
+    names = Counter(r.name for _, c in loaded for r in c.runs)
+    runs = [
+        RunCosts(f"{d.name}/{r.name}" if names[r.name] > 1 else r.name, r.table)
+        for d, c in loaded
+        for r in c.runs
+    ]
+    left_out: Counter[str] = Counter()
+    for _, c in loaded:
+        left_out.update(c.left_out)
+    description = f"{len(loaded)} campaigns ({', '.join(d.name for d, _ in loaded)})"
+    return Sources(description, runs, dict(left_out), sum(c.total for _, c in loaded))
+
+
 def load_run_dirs(run_dirs: list[Path]) -> Sources:
     """Finished run directories as the runs of one report (labelled by directory name); a
     run directory that has not ended for good (still going, killed, or interrupted or failed

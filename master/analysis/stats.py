@@ -1,7 +1,8 @@
 """The statistics of the across-run reports: least-squares polynomial fits (one curve, or
 every row of a matrix at once), bootstrap resampling of seeds or runs (rows resampled whole,
 from an explicitly seeded generator), percentile intervals of the mean, the interval of a
-quadratic coefficient widened by Student's t for few runs, and the call made from its sign."""
+quadratic coefficient widened by Student's t for few runs, and the call made from its sign;
+the t interval of a mean over runs."""
 
 from __future__ import annotations
 
@@ -148,6 +149,21 @@ def student_t_quantile(p: float, df: int) -> float:
         (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / 92160,
     )
     return z + sum(t / df ** (i + 1) for i, t in enumerate(terms))
+
+
+def t_interval(values: Any, level: float = LEVEL) -> Interval:
+    """The mean of per-run values with its Student-t interval, mean +- t(n - 1) s / sqrt(n)
+    (s the sample standard deviation); NaN bounds for fewer than two values, and a NaN mean
+    for none."""
+    values = np.asarray(values, dtype=float)
+    n = values.size
+    if n == 0:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    mean = float(values.mean())
+    if n < 2:
+        return Interval(mean, math.nan, math.nan, 1)
+    half = student_t_quantile(0.5 + level / 2, n - 1) * float(values.std(ddof=1)) / math.sqrt(n)
+    return Interval(mean, mean - half, mean + half, n)
 
 
 def a2_interval(
