@@ -70,9 +70,15 @@ from evo_iupg.master.run import (
 from evo_iupg.master.rundir import (
     CHECKPOINT,
     CONFIG,
+    LOCK,
     PREVIOUS_CHECKPOINT,
     SUMMARY,
+    DirLock,
+    RunDir,
+    RunDirBusy,
     atomic_write_json,
+    clear_directory,
+    holder_of,
     path_safe,
     read_json,
 )
@@ -366,7 +372,9 @@ class CampaignIndex:
             raise BadInput(f"--out {self.out}: exists and is not a directory")
         # a directory holding nothing but the plan itself may become its campaign directory
         if self.out.is_dir() and any(
-            not p.samefile(self.plan.path) for p in self.out.iterdir() if p.exists()
+            not p.samefile(self.plan.path)
+            for p in self.out.iterdir()
+            if p.exists() and p.name != LOCK
         ):
             raise BadInput(f"--out {self.out}: holds something else (no {INDEX} there)")
         cid = path_safe(self.out.resolve().name) if campaign_id is None else campaign_id
@@ -594,10 +602,27 @@ def run_campaign(
     rerun: Sequence[str] = (),
 ) -> Outcome:
     """Run (or resume) every run of ``plan`` not done yet in the campaign directory ``out``.
-    ``serving`` None: serially in this process; else over Zenoh as it says."""
+    ``serving`` None: serially in this process; else over Zenoh as it says. The campaign
+    directory is this process's alone (its lock) from before anything in it is read."""
     out = Path(out)
+    lock = DirLock.acquire(out, "campaign directory")
+    try:
+        return _run_campaign(plan, out, campaign_id, serving, show_progress, rerun)
+    finally:
+        lock.release()
+
+
+def _run_campaign(
+    plan: Plan,
+    out: Path,
+    campaign_id: str | None,
+    serving: Serving | None,
+    show_progress: bool,
+    rerun: Sequence[str],
+) -> Outcome:
     index = CampaignIndex(out, plan, campaign_id)
     again = index.rerun_indices(rerun)  # all named runs checked before anything is written
+    _refuse_runs_in_use(index, again)
     if index.added:
         index.grow()
         _say(
@@ -606,7 +631,7 @@ def run_campaign(
             f"after the {len(index.runs) - len(index.added)} it had: {', '.join(index.added)}",
         )
     for i in again:  # all named runs checked before any is cleared
-        shutil.rmtree(index.out / index.runs[i]["dir"], ignore_errors=True)
+        _clear_run(index.out / index.runs[i]["dir"])
         index.set_status(i, PENDING)
         _say(show_progress, f"campaign {index.campaign_id}: {index.runs[i]['name']} runs again")
     cid = index.campaign_id
@@ -642,7 +667,50 @@ def run_campaign(
     return Outcome(index.path, total, index.count(DONE), failed)
 
 
+def _refuse_runs_in_use(index: CampaignIndex, again: Sequence[int]) -> None:
+    """RunDirBusy, before anything is written, if another process writes a run this
+    campaign would run or clear (an ``evo run --resume`` of it, say)."""
+    for i, entry in enumerate(index.runs):
+        if entry["status"] == DONE and i not in again:
+            continue
+        run_dir = index.out / entry["dir"]
+        holder = holder_of(run_dir)
+        if holder is not None:
+            raise RunDirBusy(
+                f"{run_dir}: run {entry['name']} is in use by {holder}; one process writes a "
+                "run at a time: wait for that one to end (or stop it), then run the campaign again"
+            )
+
+
+def _clear_run(run_dir: Path) -> None:
+    """Empty ``run_dir`` (a run run again from scratch), holding its lock meanwhile."""
+    if not run_dir.is_dir():
+        return
+    lock = DirLock.acquire(run_dir, "run directory", create=False)
+    try:
+        clear_directory(run_dir)
+    finally:
+        lock.release()
+
+
 def _run_one(
+    index: CampaignIndex,
+    planned: PlannedRun,
+    i: int,
+    runner: SerialRunner | ServiceRunner,
+    show: bool,
+) -> None:
+    """Run (or resume) one run of the campaign, holding its run directory (its lock: a run
+    another process writes is refused) from before it is looked at until its cost table."""
+    RunDir.latest = None  # an interrupt from now on is of this run, not of the one before
+    lock = DirLock.acquire(index.out / index.runs[i]["dir"], "run directory")
+    try:
+        _run_held(index, planned, i, runner, show)
+    finally:
+        lock.release()
+
+
+def _run_held(
     index: CampaignIndex,
     planned: PlannedRun,
     i: int,
@@ -652,8 +720,8 @@ def _run_one(
     entry = index.runs[i]
     run_dir = index.out / entry["dir"]
     resume = has_checkpoint(run_dir)
-    if not resume and run_dir.exists():  # started, but killed before its first checkpoint
-        shutil.rmtree(run_dir)
+    if not resume:  # started, but killed before its first checkpoint (or not yet started)
+        clear_directory(run_dir)
     done, failed = index.count(DONE), index.count(FAILED)
     index.set_status(i, RUNNING)
     _say(

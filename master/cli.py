@@ -48,15 +48,21 @@ def _interrupted() -> int:
     return 128 + received if received else EXIT_INTERRUPTED
 
 
-FORCED = "interrupted again: stopped at once; the last checkpoint is kept"
+FORCED = "interrupted again: stopped at once"
 
 
-def _interrupted_line(written: str) -> str:
-    """What an interrupted command says after its name: ``written`` names the files it wrote
-    on the way out, unless a second Ctrl-C or SIGTERM stopped it at once (ForcedStop)."""
+def _interrupted_line() -> str:
+    """What an interrupted command says after its name: for a command that keeps a run, what
+    it left in the run directory and how the run resumes (``rundir.interrupted_note``); "again:
+    stopped at once" after a second Ctrl-C or SIGTERM (ForcedStop)."""
     run = sys.modules.get("evo_iupg.master.run")
     forced = getattr(getattr(run, "StopRequest", None), "forced", False)
-    return FORCED if forced else f"interrupted{written}"
+    how = _RESUMED_BY["how"]
+    if how is None:
+        return FORCED if forced else "interrupted"
+    from evo_iupg.master.rundir import interrupted_note
+
+    return f"interrupted{interrupted_note(how, forced)}"
 
 
 def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
@@ -87,16 +93,17 @@ def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
     return spec
 
 
-#: what an interrupted command has written, said after "interrupted": a run's checkpoint and
-#: summary, except for the commands that keep no run (a worker, a router), which clear it
-_WRITTEN_WHEN_INTERRUPTED = {
-    "full": " (checkpoint and summary written)",
-    "any": " (summary written)",
-}
+#: how the run of an interrupted command resumes (``{dir}``: its directory), for the commands
+#: that keep a run (run, master, campaign); None: the command keeps none
+_RESUMED_BY: dict[str, str | None] = {"how": None}
+
+
+def _keeps_a_run(how: str) -> None:
+    _RESUMED_BY["how"] = how
 
 
 def _keeps_no_run() -> None:
-    _WRITTEN_WHEN_INTERRUPTED.update(full="", any="")
+    _RESUMED_BY["how"] = None
 
 
 def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
@@ -128,7 +135,7 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         print(f"{prog}: interrupted", file=sys.stderr)
         return _interrupted()
     except KeyboardInterrupt:
-        print(f"{prog}: {_interrupted_line(_WRITTEN_WHEN_INTERRUPTED['any'])}", file=sys.stderr)
+        print(f"{prog}: {_interrupted_line()}", file=sys.stderr)
         return _interrupted()
     except OSError as exc:  # a path the user gave that the checks where it entered missed
         if debugging():
@@ -146,8 +153,7 @@ def run_typer_app(app: typer.Typer, prog: str, argv: list[str] | None = None) ->
         return EXIT_INTERNAL
     if isinstance(code, int) and not isinstance(code, bool):
         if code == EXIT_INTERRUPTED:
-            written = _WRITTEN_WHEN_INTERRUPTED["full"]
-            print(f"{prog}: {_interrupted_line(written)}", file=sys.stderr)
+            print(f"{prog}: {_interrupted_line()}", file=sys.stderr)
             return _interrupted()
         return code
     return 0
@@ -219,6 +225,7 @@ def run(
 ) -> None:
     """Run one experiment on this machine (or continue one with --resume)."""
     _stop_signals_interrupt()
+    _keeps_a_run("evo run --resume {dir}")
     from evo_iupg.master.run import default_out_dir, resolve_spec, run_serial
 
     if deterministic and workers:
@@ -306,6 +313,7 @@ def campaign(
 ) -> None:
     """Run every run of a plan into one campaign directory; run it again to resume."""
     _stop_signals_interrupt()
+    _keeps_a_run("the same evo campaign command")
     from evo_iupg.master.campaign import Serving, default_out_dir, read_plan, run_campaign
 
     distributed = bool(listen or connect or zenoh_config is not None)
@@ -366,6 +374,7 @@ def master(
 ) -> None:
     """Serve a run to evo-worker processes over Zenoh (waits for workers to connect)."""
     _stop_signals_interrupt()
+    _keeps_a_run("evo-master ... --resume {dir}")
     from evo_iupg.common.transport.session import Keys, session_config
     from evo_iupg.master.run import default_out_dir, resolve_spec
     from evo_iupg.master.service import MasterService

@@ -19,7 +19,7 @@ from typing import Any
 
 from evo_iupg.common.transport.session import Keys, session_config
 from evo_iupg.master.run import RunSpec
-from evo_iupg.master.rundir import WORKERS_LOG, read_checkpoint
+from evo_iupg.master.rundir import WORKERS_LOG, DirLock, read_checkpoint
 from evo_iupg.master.service import MasterService
 
 
@@ -74,6 +74,18 @@ def stop_workers(procs: list[subprocess.Popen], grace_s: float = 5.0) -> None:
 def run_embedded(
     spec: RunSpec, out: Path, workers: int, show_progress: bool = True, resume: bool = False
 ) -> dict[str, Any]:
+    """The run with ``workers`` local workers. It holds the run directory (its lock) from
+    before it reads the checkpoint until its workers, whose messages go there, have exited."""
+    lock = DirLock.acquire(Path(out), "run directory", create=not resume)
+    try:
+        return _serve_locally(spec, Path(out), workers, show_progress, resume)
+    finally:
+        lock.release()
+
+
+def _serve_locally(
+    spec: RunSpec, out: Path, workers: int, show_progress: bool, resume: bool
+) -> dict[str, Any]:
     # a resumed run keeps its key space: its checkpoint names the run id
     run_id = (read_checkpoint(out)["run_id"] if resume else "") or f"local-{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -84,7 +96,7 @@ def run_embedded(
     procs: list[subprocess.Popen] = []
     # the workers' own messages go to the run directory: the master reports their failures
     # on the terminal itself, and nothing draws across its live panel
-    log = open(Path(out) / WORKERS_LOG, "ab")  # noqa: SIM115 - closed in the finally below
+    log = open(out / WORKERS_LOG, "ab")  # noqa: SIM115 - closed in the finally below
     grace_s = 0.0
     try:
         for i in range(workers):
@@ -97,7 +109,7 @@ def run_embedded(
                     start_new_session=True,
                 )
             )
-        master.unserved = lambda: _all_exited(procs, Path(out) / WORKERS_LOG)
+        master.unserved = lambda: _all_exited(procs, out / WORKERS_LOG)
         result = master.run()
         grace_s = 5.0  # they were told "done" and exit by themselves
     finally:

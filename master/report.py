@@ -30,7 +30,14 @@ from typing import Any
 import numpy as np
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.master.pruners import format_pruner_table, run_pruner_table
-from evo_iupg.master.rundir import CONFIG, EVENTS, PATH_BYTES, SUMMARY, read_json
+from evo_iupg.master.rundir import (
+    CONFIG,
+    EVENTS,
+    PATH_BYTES,
+    SUMMARY,
+    check_log_against_summary,
+    read_json,
+)
 
 Event = dict[str, Any]
 BASELINE = "ws0bs0"
@@ -100,6 +107,7 @@ def load_run(run_dir: Path) -> RunData:
         if not isinstance(loaded, dict):
             raise BadInput(f"{run_dir / SUMMARY}: not a JSON object")
         summary = loaded
+    check_log_against_summary(run_dir, events, summary)  # a finished run's log
     return RunData(run_dir, spec, events, summary, bad)
 
 

@@ -305,14 +305,33 @@ def run_serial(
     spec: RunSpec, out: Path, show_progress: bool = True, resume: bool = False
 ) -> dict[str, Any]:
     """Master and evaluator in one process, synchronous: the deterministic mode. Checkpoints
-    every ``checkpoint_s``; with ``resume`` it continues the run in ``out`` from its last one."""
-    if resume:
-        rundir = RunDir(out, resume=resume)
-        task, search = restore_search(spec, read_checkpoint(out), rundir)
-    else:
-        task, search = build(spec)  # bad config fails here, before the run directory exists
-        rundir = RunDir(out, resume=resume)
-        rundir.write_config(spec.to_json())
+    every ``checkpoint_s``; with ``resume`` it continues the run in ``out`` from its last one.
+    From the moment it holds the run directory a stop signal only asks the run to stop: the
+    loop's first look writes the checkpoint, summary and best genome, however early."""
+    built = None if resume else build(spec)  # bad config fails here, before the run directory
+    with StopRequest() as stop:
+        if built is None:
+            rundir = RunDir(out, resume=True)
+            try:
+                task, search = restore_search(spec, read_checkpoint(out), rundir)
+            except BaseException:
+                rundir.close()
+                raise
+        else:
+            task, search = built
+            try:
+                rundir = RunDir(out)
+            except BaseException:
+                task.close()
+                raise
+            rundir.write_config(spec.to_json())
+        return _drive_serial(spec, task, search, rundir, stop, show_progress)
+
+
+def _drive_serial(
+    spec: RunSpec, task: Task, search: Search, rundir: RunDir, stop: StopRequest, show: bool
+) -> dict[str, Any]:
+    """The serial run's loop, to its end; its files on the way out, however it ends."""
     every = float(spec.config["checkpoint_s"])
     next_checkpoint = time.monotonic() + every
 
@@ -328,10 +347,10 @@ def run_serial(
             }
         )
 
-    progress = Progress(spec, enabled=show_progress)
+    progress = Progress(spec, enabled=show)
     failure = ""
     try:
-        with progress, StopRequest() as stop:
+        with progress:
             while not search.done:
                 if stop.requested:
                     raise KeyboardInterrupt  # between steps: the state is whole
@@ -368,7 +387,7 @@ def run_serial(
         rundir.close()
         task.close()
     if failure:
-        raise RunFailed(f"{failure} (checkpoint in {out})")
+        raise RunFailed(f"{failure} (checkpoint in {rundir.path})")
     return result
 
 

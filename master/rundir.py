@@ -2,6 +2,12 @@
 and checkpoints. A run directory holds exactly one run: a fresh run refuses a directory that
 already holds something, and only a resume may continue one.
 
+A run directory has one writer: the process that holds the OS lock (``fcntl.flock``) on its
+``.lock`` file, for the run's whole life (:class:`DirLock`). The kernel drops the lock when its
+holder dies however it dies, so a killed run never blocks its resume; a second writer while
+the holder lives is refused in one line naming the holder's pid and host, before it touches
+anything. A campaign directory is locked the same way.
+
 Checkpoints are written atomically (temporary file, fsync, rename) with a SHA-256 of their
 content; the previous one is kept, so a torn or corrupted newest checkpoint falls back to the
 one before it (its event-log offset comes with it).
@@ -15,15 +21,21 @@ has no NaN or infinity; the log holds none (a task's steps are finite by its con
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import os
 import pickle
 import re
+import shutil
+import socket
 import sys
+import threading
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import orjson
 from evo_iupg.common.core.errors import BadInput, RunFailed
@@ -35,6 +47,7 @@ BEST = "best.json"
 CHECKPOINT = "checkpoint.pkl"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.pkl"
 WORKERS_LOG = "workers.log"  # the embedded workers' stderr
+LOCK = ".lock"  # the OS lock of the directory's one writer (pid and host inside); not data
 CHECKPOINT_SCHEMA = 2
 _MAGIC = b"evo-iupg checkpoint\n"
 
@@ -73,24 +86,228 @@ def json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def _usable_directory(path: Path, resume: bool) -> Path:
-    """``path`` as a run directory, or BadInput naming what is wrong with it."""
+def holds_something(path: Path) -> bool:
+    """Whether the directory ``path`` holds anything but its lock file."""
+    return any(entry.name != LOCK for entry in path.iterdir())
+
+
+def _usable_directory(path: Path, resume: bool) -> DirLock:
+    """``path`` as a run directory, locked for this process, or BadInput naming what is wrong
+    with it (RunDirBusy: another process writes it). The lock is taken before anything in the
+    directory is looked at for a fresh run or changed for a resume."""
     if resume:
         if not (path / CONFIG).is_file():
             raise BadInput(f"--resume {path}: not a run directory (no {CONFIG})")
-        return path
-    if path.exists() and not path.is_dir():
-        raise BadInput(f"--out {path}: exists and is not a directory")
-    if path.is_dir() and any(path.iterdir()):
+        return DirLock.acquire(path, "run directory", create=False)
+    lock = DirLock.acquire(path, "run directory")
+    if holds_something(path):
+        lock.release()
         raise BadInput(
             f"--out {path}: already holds a run; continue it with --resume {path} "
             "or give a new --out"
         )
+    return lock
+
+
+# --------------------------------------------------------------------------- the one writer
+class RunDirBusy(BadInput):
+    """Another live process holds the directory's lock: this one must not write there."""
+
+
+@dataclass
+class _Held:
+    """A directory lock this process holds: its lock file's descriptor, how many holders in
+    this process share it, and whether taking it made the directory."""
+
+    path: Path
+    fd: int
+    holders: int
+    made_directory: bool
+
+
+#: how often a lock whose file its last holder removed at that moment is tried again
+_LOCK_TRIES = 5
+
+
+class DirLock:
+    """This process's hold on a directory's lock (``.lock``, ``fcntl.flock``). Within one
+    process a lock is shared: a campaign holds its run's lock and the run's :class:`RunDir`
+    takes it again; the last release removes the lock file (and the directory, if taking the
+    lock made it and nothing else was put there)."""
+
+    _held: ClassVar[dict[str, _Held]] = {}
+    _guard: ClassVar[threading.Lock] = threading.Lock()
+
+    def __init__(self, key: str) -> None:
+        self._key: str | None = key
+
+    @classmethod
+    def acquire(cls, path: Path, what: str, create: bool = True) -> DirLock:
+        """Lock the directory ``path`` (made first if ``create``); RunDirBusy (one line: the
+        holder's pid and host) if another process holds it, BadInput if it cannot be locked."""
+        path = Path(path)
+        with cls._guard:
+            key = os.path.realpath(path)
+            held = cls._held.get(key)
+            if held is not None:
+                held.holders += 1
+                return cls(key)
+            if not create and not path.is_dir():
+                raise BadInput(f"{path}: no such {what}")
+            for _ in range(_LOCK_TRIES):
+                made = _make_directory(path) if create else False
+                key = os.path.realpath(path)
+                fd = _locked_file(path, what)
+                if fd is not None:
+                    cls._held[key] = _Held(path, fd, 1, made)
+                    return cls(key)
+        raise BadInput(f"{path}: cannot lock its {LOCK} (it is removed as fast as it is made)")
+
+    def release(self) -> None:
+        """Let go of this hold (once; again is nothing)."""
+        key, self._key = self._key, None
+        if key is None:
+            return
+        with self._guard:
+            held = self._held[key]
+            held.holders -= 1
+            if held.holders:
+                return
+            del self._held[key]
+            lock_file = held.path / LOCK
+            with contextlib.suppress(OSError):
+                if _same_file(held.fd, lock_file):  # removed while held: no one else's yet
+                    lock_file.unlink()
+            os.close(held.fd)
+            if held.made_directory:
+                with contextlib.suppress(OSError):  # not empty: something was made there
+                    held.path.rmdir()
+
+
+def _make_directory(path: Path) -> bool:
+    """Make the directory ``path`` (and its parents); whether it did not exist before."""
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        path.mkdir(parents=True)
+        return True
+    except FileExistsError:
+        if not path.is_dir():
+            raise BadInput(f"--out {path}: exists and is not a directory") from None
+        return False
     except OSError as exc:
         raise BadInput(f"--out {path}: cannot create it ({exc.strerror or exc})") from None
-    return path
+
+
+def _locked_file(path: Path, what: str) -> int | None:
+    """The descriptor of ``path``'s lock file, locked and naming this process; None if the
+    file was removed by its last holder between opening and locking it (try again)."""
+    lock_file = path / LOCK
+    try:
+        fd = os.open(lock_file, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    except FileNotFoundError:  # the directory went with its last holder: make it again
+        return None
+    except OSError as exc:
+        raise BadInput(f"{lock_file}: cannot open the lock ({exc.strerror or exc})") from None
+    try:
+        _flock_soon(fd)
+    except BlockingIOError:
+        holder = _holder(fd)
+        os.close(fd)
+        raise RunDirBusy(
+            f"{path}: the {what} is in use by {holder}; one process writes it at a time: wait "
+            "for that one to end (or stop it), then try again"
+        ) from None
+    except OSError as exc:
+        os.close(fd)
+        raise BadInput(f"{lock_file}: cannot lock it ({exc.strerror or exc})") from None
+    if not _same_file(fd, lock_file):
+        os.close(fd)
+        return None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, json.dumps(_holder_record()).encode() + b"\n", 0)
+    return fd
+
+
+def _flock_soon(fd: int, tries: int = 5) -> None:
+    """The exclusive lock of ``fd`` now, or BlockingIOError: held for a moment only (by
+    :func:`holder_of`'s look) is tried again for up to 50 ms."""
+    for _ in range(tries - 1):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            time.sleep(0.01)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether ``path`` still names the file open as ``fd``."""
+    try:
+        here, there = os.fstat(fd), os.stat(path)
+    except FileNotFoundError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
+
+
+def _holder_record() -> dict[str, Any]:
+    """What the lock file says of its holder: pid, host, command and since when."""
+    command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "python"
+    return {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "command": command[:200],
+        "since": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def _holder(fd: int) -> str:
+    """The holder of a lock, as its lock file names it. Its holder writes that just after
+    taking the lock: an empty file is read again for a moment."""
+    for _ in range(50):
+        text = os.pread(fd, 4096, 0)
+        if text.endswith(b"\n"):
+            break
+        time.sleep(0.01)
+    try:
+        record = json.loads(text)
+        return (
+            f"pid {int(record['pid'])} on host {record['host']} ({record['command']}, since "
+            f"{record['since']})"
+        )
+    except (ValueError, KeyError, TypeError):
+        return "another process (its lock file names none)"
+
+
+def holder_of(path: Path) -> str | None:
+    """Who holds the lock of the directory ``path`` (as the refusal names it), or None when
+    no other process does: a look that neither makes nor removes anything."""
+    lock_file = Path(path) / LOCK
+    if os.path.realpath(path) in DirLock._held:
+        return None
+    try:
+        fd = os.open(lock_file, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return _holder(fd)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    return None
+
+
+def clear_directory(path: Path) -> None:
+    """Remove everything in ``path`` but its lock file: a run directory started afresh by the
+    process that holds its lock (removing the directory would let the lock go with it)."""
+    for entry in Path(path).iterdir():
+        if entry.name == LOCK:
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
 
 
 class RunDir:
@@ -98,13 +315,21 @@ class RunDir:
     with :class:`RunFailed` naming the file; every later write is skipped, so the checkpoint
     on disk stays the last good one and the run resumes from it once there is room."""
 
+    #: the run directory this process opened last: what an interrupted command says it left
+    latest: ClassVar[RunDir | None] = None
+
     def __init__(self, path: Path, resume: bool = False) -> None:
-        self.path = _usable_directory(Path(path), resume)
+        self.path = Path(path)
+        self._lock = _usable_directory(self.path, resume)  # first: this process's alone now
         self.failed: str | None = None
+        self.written: set[str] = set()  # the files this process wrote (events aside)
+        self.stop_reason: str | None = None  # the stop reason of the summary it wrote
         try:
             self._events = open(self.path / EVENTS, "ab")  # noqa: SIM115
         except OSError as exc:
+            self._lock.release()
             raise BadInput(f"{self.path / EVENTS}: cannot write ({exc.strerror or exc})") from None
+        RunDir.latest = self
 
     @contextlib.contextmanager
     def _writing(self, name: str) -> Iterator[bool]:
@@ -130,6 +355,7 @@ class RunDir:
         with self._writing(CONFIG) as ok:
             if ok:
                 atomic_write_json(self.path / CONFIG, config)
+                self.written.add(CONFIG)
 
     def log(self, events: list[dict[str, Any]]) -> None:
         with self._writing(EVENTS) as ok:
@@ -148,18 +374,24 @@ class RunDir:
         with self._writing(SUMMARY) as ok:
             if ok:
                 atomic_write_json(self.path / SUMMARY, summary)
+                self.written.add(SUMMARY)
+                self.stop_reason = str(summary.get("stop_reason", ""))
 
     def write_best(self, best: list[dict[str, Any]]) -> None:
         with self._writing(BEST) as ok:
             if ok:
                 atomic_write_json(self.path / BEST, best)
+                self.written.add(BEST)
 
     def close(self) -> None:
+        """Close the log and let the directory go (its lock)."""
         try:
             self._events.close()
         except OSError:  # the unwritable tail of a failed run: already reported
             if self.failed is None:
                 raise
+        finally:
+            self._lock.release()
 
     def events_size(self) -> int:
         """The log's length, on the disk: a checkpoint that records it must not count events
@@ -205,6 +437,54 @@ class RunDir:
             if current.exists():
                 os.replace(current, self.path / PREVIOUS_CHECKPOINT)
             os.replace(tmp, current)
+            self.written.add(CHECKPOINT)
+
+    def left_behind(self, resume: str, forced: bool) -> str:
+        """What an interrupted command says after "interrupted": what this process left in
+        the directory and what resuming does (``resume``: how, with ``{dir}`` for it)."""
+        how = resume.format(dir=self.path)
+        has_checkpoint = any((self.path / n).exists() for n in (CHECKPOINT, PREVIOUS_CHECKPOINT))
+        then = (
+            f"{how} continues from its last checkpoint"
+            if has_checkpoint
+            else f"no checkpoint, so nothing to resume: remove {self.path} and run it again"
+        )
+        if forced:  # no checkpoint of where it stopped: the state may have been torn
+            return f" again: stopped at once ({_written(self.written, _AT_THE_END)}); {then}"
+        if self.written >= {CHECKPOINT, SUMMARY, BEST}:
+            if self.stop_reason not in UNFINISHED_STOPS:  # it had ended: nothing to continue
+                return f" after the run had ended ({self.stop_reason}; {_written(self.written)})"
+            return f" ({_written(self.written)}; {how} continues it)"
+        return f" ({_written(self.written)}); {then}"
+
+
+#: the files a run writes on its way out, as an interrupted command names them
+_WAY_OUT = ((CHECKPOINT, "checkpoint"), (SUMMARY, "summary"), (BEST, "best genome"))
+#: ... those only its end writes (a checkpoint is written every checkpoint_s too)
+_AT_THE_END = _WAY_OUT[1:]
+
+
+def _written(names: set[str], kinds: tuple[tuple[str, str], ...] = _WAY_OUT) -> str:
+    """``checkpoint, summary and best genome written``, or what was and what was not."""
+    done = [label for name, label in kinds if name in names]
+    missing = [label for name, label in kinds if name not in names]
+    if not done:
+        return f"no {_and(missing, 'or')} written"
+    return f"{_and(done)} written, no {_and(missing, 'or')}" if missing else f"{_and(done)} written"
+
+
+def _and(words: list[str], last: str = "and") -> str:
+    return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} {last} {words[-1]}"
+
+
+def interrupted_note(resume: str, forced: bool = False) -> str:
+    """What an interrupted command says after "interrupted": what this process left in its
+    (last) run directory, or that it had none yet. ``resume``: how the run is resumed, with
+    ``{dir}`` for its directory."""
+    if RunDir.latest is not None:
+        return RunDir.latest.left_behind(resume, forced)
+    nothing = "before the run started: nothing written"
+    return f" again: stopped at once, {nothing}" if forced else f" {nothing}"
 
 
 #: how a report that quotes paths is written: a name that is not UTF-8 comes out escaped
@@ -316,3 +596,40 @@ def read_checkpoint(run_dir: Path) -> dict[str, Any]:
             file=sys.stderr,
         )
         return state
+
+
+# --------------------------------------------------------------------------- log and summary
+def log_disagreement(events: list[dict[str, Any]], summary: Any) -> str | None:
+    """How the log of a run that has ended for good disagrees with its summary, or None (also
+    for a run still going, interrupted or failed: its summary is not its last word). Every
+    event with an ``evaluations`` count (a Pareto GA's evaluations, shapings, a crowding run's
+    generations, resumes) states the evaluation events logged up to it, and the summary counts
+    them all: two writers interleaved, or a cut or edited log, break that."""
+    reason = summary.get("stop_reason", "") if isinstance(summary, dict) else ""
+    if not isinstance(reason, str) or reason in UNFINISHED_STOPS:
+        return None
+    seen = 0
+    for number, event in enumerate(events, 1):
+        if event.get("type") == "evaluation":
+            seen += 1
+        stated = event.get("evaluations")
+        if isinstance(stated, int) and not isinstance(stated, bool) and stated != seen:
+            return (
+                f"event #{number} ({event.get('type')}) counts {stated} evaluations so far, "
+                f"but {seen} evaluation events come up to it"
+            )
+    counted = summary.get("evaluations")
+    if isinstance(counted, int) and not isinstance(counted, bool) and counted != seen:
+        return f"it holds {seen} evaluation events, {SUMMARY} counts {counted}"
+    return None
+
+
+def check_log_against_summary(run_dir: Path, events: list[dict[str, Any]], summary: Any) -> None:
+    """BadInput (one line) when the log of a finished run disagrees with its summary: a
+    report of it would be of neither."""
+    problem = log_disagreement(events, summary)
+    if problem is not None:
+        raise BadInput(
+            f"{Path(run_dir) / EVENTS}: disagrees with the {SUMMARY} of its finished run: "
+            f"{problem} (written by two processes at once, or cut or edited since); not reported"
+        )

@@ -138,9 +138,17 @@ class MasterService:
         self._said_late = False  # see _on_result
         self._discards = discards_failed_genomes(spec)
         self._starved_since: float | None = None
+        #: entered once this master holds the run directory, until :meth:`close`: from then
+        #: on a stop signal only asks the run to stop (its first step writes the checkpoint,
+        #: summary and best genome), so that no interrupt leaves the directory half written
+        self._stop = StopRequest()
         if resume:
-            self.rundir = RunDir(self.out, resume=resume)
-            self.task, self.search = self._restore()
+            self._take_rundir(resume=True)
+            try:
+                self.task, self.search = self._restore()
+            except BaseException:
+                self._let_rundir_go()
+                raise
         else:
             self.task, self.search = build(spec)  # bad config fails before the run directory
         self.progress = Progress(spec, enabled=show_progress)
@@ -163,7 +171,7 @@ class MasterService:
             raise
         if not resume:
             try:
-                self.rundir = RunDir(self.out, resume=resume)
+                self._take_rundir(resume=False)
                 self.rundir.write_config(spec.to_json())
             except BaseException:
                 if self._owns_session:
@@ -172,13 +180,32 @@ class MasterService:
                 raise
         self._declare()
 
+    def _take_rundir(self, resume: bool) -> None:
+        """Hold the run directory (its lock: RunDirBusy if another process writes it), stop
+        signals deferred from now on."""
+        self._stop.__enter__()
+        try:
+            self.rundir = RunDir(self.out, resume=resume)
+        except BaseException:
+            self._stop.__exit__(None, None, None)
+            raise
+
+    def _let_rundir_go(self) -> None:
+        """Close the run directory (its log, its lock) and give the stop signals back."""
+        try:
+            rundir = getattr(self, "rundir", None)
+            if rundir is not None:
+                rundir.close()
+        finally:
+            self._stop.__exit__(None, None, None)
+
     def _close_built(self) -> None:
         """What the constructor made before it failed: the task (simulator clients,
-        environments) and, on a resume, the run directory's open log."""
-        self.task.close()
-        rundir = getattr(self, "rundir", None)
-        if rundir is not None:
-            rundir.close()
+        environments) and the run directory (its open log, its lock)."""
+        try:
+            self.task.close()
+        finally:
+            self._let_rundir_go()
 
     # ------------------------------------------------------------------ zenoh side
     def _declare(self) -> None:
@@ -226,8 +253,10 @@ class MasterService:
                     entity.undeclare()
                 self._drop_pending_queries()
         finally:
-            self.rundir.close()
-            self.task.close()
+            try:
+                self.task.close()
+            finally:
+                self._let_rundir_go()
 
     def _drop_pending_queries(self) -> None:
         """Finish every job request still held (parked or in the inbox) without a reply: the
@@ -245,8 +274,9 @@ class MasterService:
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict[str, Any]:
         interrupted = False
+        stop = self._stop
         try:
-            with self.progress, StopRequest() as stop:
+            with self.progress:
                 while not self.search.done:
                     if stop.requested:
                         interrupted = True
@@ -724,8 +754,10 @@ class MasterService:
             while self.parked:
                 _answer(self.parked.popleft()[1], done)
             waited = time.perf_counter() - start
-            if waited >= DONE_WAIT_S or (
-                waited >= DONE_GRACE_S and not self.workers_seen - self.gone
+            if (
+                waited >= DONE_WAIT_S
+                or (waited >= DONE_GRACE_S and not self.workers_seen - self.gone)
+                or self._stop.requested  # the run has ended: its summary is what is left
             ):
                 break
             try:
