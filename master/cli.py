@@ -23,10 +23,27 @@ from evo_iupg.common.core.errors import (
 )
 from evo_iupg.master.analysis.formatting import counted
 
-try:  # typer < 0.20 depends on click; later releases vendor it
-    from click.exceptions import ClickException as _CliError
-except ImportError:  # pragma: no cover - depends on the installed typer
-    from typer import TyperException as _CliError
+
+def _cli_errors() -> tuple[type[Exception], ...]:
+    """The usage errors the command line raises: typer < 0.20 raises click's; later releases
+    vendor click and raise their own, whether or not click is installed too (uvicorn needs it)."""
+    errors: list[type[Exception]] = []
+    try:
+        from typer import TyperException
+
+        errors.append(TyperException)
+    except ImportError:  # pragma: no cover - depends on the installed typer
+        pass
+    try:
+        from click.exceptions import ClickException
+
+        errors.append(ClickException)
+    except ImportError:  # pragma: no cover - depends on what is installed
+        pass
+    return tuple(errors)
+
+
+_CliError = _cli_errors()
 
 
 EXIT_INTERNAL = 1
@@ -269,10 +286,14 @@ def _said_finished(run_dir: Path) -> bool:
 
 
 def _print_result(out_dir: Path, result: dict) -> None:
+    sim = result.get("simulator_steps")
+    simulated = (
+        f"simulator_steps={sim} " if sim is not None and sim < result["steps_simulated"] else ""
+    )
     print(
         f"{out_dir}: success={result['success']} ({result['stop_reason']}) "
         f"evaluations={result['evaluations']} steps={result['steps_simulated']} "
-        f"(no stopping: {result['steps_by_variant']['ws0bs0']}) "
+        f"(no stopping: {result['steps_by_variant']['ws0bs0']}) {simulated}"
         f"front_history_sha256={result['front_history_sha256'][:16]}"
     )
 

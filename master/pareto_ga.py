@@ -339,6 +339,9 @@ class ParetoShapingGA(Search):
             # stopping evaluates this child once, and the retry is accounted in full)
             self.counters.account_cost(result)
             self.counters.void_stops += 1
+            # a counter a checkpoint from before it lacks starts at 0
+            void_steps = self.counters.__dict__.get("void_steps", 0)
+            self.counters.void_steps = void_steps + result.steps_simulated
             self._retry_queue.append(job)
             self._slot_of_job[job.job_id] = slot
             self._event(

@@ -52,6 +52,13 @@ class Snapshot:
     front_size: int | None = None
     #: distributed runs: workers connected and not gone
     workers_alive: int | None = None
+    void_stops: int = 0
+    void_steps: int = 0
+    #: steps the simulator took (None: as many as ``steps_simulated``) and, while every
+    #: evaluation ran in full, what no stopping would have had it take
+    simulator_steps: int | None = None
+    simulator_by_variant: Mapping[str, int] | None = None
+    population: int | None = None
 
 
 def snapshot(search: Any, title: str, workers_alive: int | None = None) -> Snapshot:
@@ -93,6 +100,11 @@ def snapshot(search: Any, title: str, workers_alive: int | None = None) -> Snaps
         stopped=c.stopped_evaluations,
         steps_simulated=c.steps_simulated,
         steps_by_variant=dict(c.steps_by_variant),
+        void_stops=c.void_stops,
+        void_steps=c.__dict__.get("void_steps", 0),
+        simulator_steps=c.__dict__.get("sim_steps_simulated"),
+        simulator_by_variant=c.__dict__.get("sim_steps_by_variant"),
+        population=len(getattr(search, "population", ())) or None,
         limits=limits,
         conquered=conquered,
         training_set=training_set,
@@ -168,6 +180,37 @@ def saved_text(snap: Snapshot) -> str:
     )
 
 
+def saving_notes(snap: Snapshot) -> list[str]:
+    """What a saving alone does not say, one line each: void stops (why "this run" may save
+    less than "both", even less than nothing), simulator steps below the horizon's (episodes
+    that ended early), and why a run stopped nothing."""
+    notes = []
+    if snap.void_stops:
+        notes.append(
+            f"{snap.void_stops} void stops: {snap.void_steps} steps simulated, then evaluated "
+            "again (the front had shrunk): this run pays them, no variant does"
+        )
+    sim = snap.simulator_steps
+    if sim is not None and sim < snap.steps_simulated:
+        share = 100.0 * (1.0 - sim / snap.steps_simulated)
+        text = (
+            f"simulator steps {sim} of {snap.steps_simulated} horizon steps ({share:.1f}% "
+            "filled after episodes ended)"
+        )
+        by_variant = snap.simulator_by_variant or {}
+        if by_variant.get(BASELINE):  # a run without stopping knows what each variant's was
+            both = 100.0 * (1.0 - by_variant["ws1bs1"] / by_variant[BASELINE])
+            text += f"; both kinds of stopping would save {both:.1f}% of them"
+        notes.append(text)
+    crowded = snap.front_size and snap.population and snap.front_size * 2 > snap.population
+    if snap.evaluations and not snap.stopped and crowded:
+        notes.append(
+            f"nothing stopped: the front holds {snap.front_size} of {snap.population} "
+            "genomes, so few are dominated to stop against"
+        )
+    return notes
+
+
 def _rate(snap: Snapshot) -> float:
     return snap.evaluations / snap.wall_s if snap.wall_s > 0 else 0.0
 
@@ -193,6 +236,7 @@ def panel_rows(snap: Snapshot) -> list[tuple[str, str]]:
     if snap.front_size is not None:
         rows.append(("front", f"{snap.front_size}"))
     rows.append(("steps saved", saved_text(snap)))
+    rows += [("note", line) for line in saving_notes(snap)]
     if snap.workers_alive is not None:
         rows.append(("workers", f"{snap.workers_alive} alive"))
     return rows

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 from evo_iupg.common.core.errors import BadInput
+from evo_iupg.master.progress import Snapshot, saving_notes
 from evo_iupg.master.pruners import format_pruner_table, run_pruner_table
 from evo_iupg.master.rundir import (
     CONFIG,
@@ -392,6 +393,7 @@ def summary_text(run: RunData) -> str:
             variants = partial[-1]["steps_by_variant"]
             note = f" (as of evaluation {partial[-1].get('evaluations', '?')})"
     lines += _variant_lines(variants, steps, note)
+    lines += [f"note: {line}" for line in saving_notes(_notes_snapshot(run, evals, steps))]
     lines += order_lines(s.get("steps_by_order") or {}, int((variants or {}).get("ws0bs0", 0)))
     if is_pareto(run.events):
         t = int(run.spec.get("config", {}).get("steps_per_env", 0))
@@ -403,6 +405,26 @@ def summary_text(run: RunData) -> str:
     lines.append(f"front_history_sha256: {s.get('front_history_sha256', 'not available')}")
     lines.append(f"malformed event lines skipped: {run.malformed_lines}")
     return "\n".join(lines) + "\n"
+
+
+def _notes_snapshot(run: RunData, evals: Sequence[Event], steps: int) -> Snapshot:
+    """What :func:`~evo_iupg.master.progress.saving_notes` needs, from the run's files."""
+    s = run.summary or {}
+    sizes = [e["front_size"] for e in evals if isinstance(e.get("front_size"), int)]
+    population = run.spec.get("config", {}).get("population")
+    return Snapshot(
+        title="",
+        wall_s=0.0,
+        evaluations=int(s.get("evaluations", len(evals))),
+        stopped=int(s.get("stopped_evaluations", sum(is_stopped(e) for e in evals))),
+        steps_simulated=steps,
+        void_stops=int(s.get("void_stops", 0)),
+        void_steps=int(s.get("void_steps", 0)),
+        simulator_steps=s.get("simulator_steps"),
+        simulator_by_variant=s.get("simulator_steps_by_variant"),
+        front_size=sizes[-1] if sizes else None,
+        population=population if isinstance(population, int) else None,
+    )
 
 
 def order_lines(by_order: dict[str, int], full: int) -> list[str]:

@@ -231,6 +231,10 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "steps_by_variant": dict(c.steps_by_variant),
         "envs_by_variant": dict(c.envs_by_variant),
         "steps_by_order": dict(c.steps_by_order),
+        # the steps the simulator took (an episode that ended early fills its horizon's steps
+        # without stepping), and per variant where every evaluation ran in full
+        "simulator_steps": c.__dict__.get("sim_steps_simulated", c.steps_simulated),
+        "simulator_steps_by_variant": c.__dict__.get("sim_steps_by_variant"),
         search.milestones_key: list(search.milestones),
         "training_set": list(search.training_set),
         "front_history_sha256": search.front_history_sha256,
@@ -239,6 +243,7 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "late_results_taken": c.late_results_taken,
         "discarded_genomes": c.discarded_genomes,
         "void_stops": c.void_stops,
+        "void_steps": c.__dict__.get("void_steps", 0),
         "dropped_messages": dropped_messages,
         "dropped_results": c.unknown_results + c.discarded_results,
         "wall_s": search.wall_s(),

@@ -17,7 +17,12 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
-from evo_iupg.common.core.accounting import VARIANTS, envs_by_variant, variant_steps
+from evo_iupg.common.core.accounting import (
+    VARIANTS,
+    envs_by_variant,
+    variant_sim_steps,
+    variant_steps,
+)
 from evo_iupg.common.core.jobs import Job, Result
 
 CPU_CLOCK_S = 0.01  # the run's CPU clock is read at most this often (cpu_s)
@@ -35,12 +40,20 @@ class Counters:
     late_results_taken: int = 0
     discarded_genomes: int = 0  # given up on: their evaluation kept failing (on_failure)
     void_stops: int = 0  # stops decided against a front that has since shrunk: re-evaluated
+    void_steps: int = 0  # the steps those void attempts simulated (this run pays them twice)
     remote_cpu_s: float = 0.0  # CPU time reported by workers in other processes
     steps_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
     envs_by_variant: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VARIANTS, 0))
     #: ws1bs1's cost under each environment order (runs without stopping only: the keys are
     #: set up by the search that accounts for them)
     steps_by_order: dict[str, int] = field(default_factory=dict)
+    #: the steps the simulator took (fewer than ``steps_simulated`` where episodes ended early
+    #: and filled their horizon), and what each variant would have had it take: exact while
+    #: every evaluation ran all its environments (a run without stopping), else None
+    sim_steps_simulated: int = 0
+    sim_steps_by_variant: dict[str, int] | None = field(
+        default_factory=lambda: dict.fromkeys(VARIANTS, 0)
+    )
 
     def add_cpu(self, result: Result) -> None:
         """A result's worker's CPU counts toward the budget, whether the result is used or not."""
@@ -50,6 +63,13 @@ class Counters:
     def account_cost(self, result: Result) -> None:
         """Add what a result cost: its simulated steps and its worker's CPU."""
         self.steps_simulated += result.steps_simulated
+        # a checkpoint of a search from before the count: its horizon steps stand in
+        self.__dict__.setdefault(
+            "sim_steps_simulated", self.steps_simulated - result.steps_simulated
+        )
+        self.sim_steps_simulated += (
+            sum(result.sim_steps.values()) if result.sim_steps else result.steps_simulated
+        )
         self.add_cpu(result)
 
     def account(self, n_envs: int, result: Result) -> None:
@@ -61,6 +81,13 @@ class Counters:
             self.steps_by_variant[name] += steps
         for name, n in envs_by_variant(n_envs, fd).items():
             self.envs_by_variant[name] += n
+        sims = self.__dict__.get("sim_steps_by_variant")
+        if sims is not None:
+            if result.stopped is None and len(result.sim_steps) == n_envs == len(result.envs):
+                for name, n in variant_sim_steps(result.envs, result.sim_steps, fd).items():
+                    sims[name] += n
+            else:  # an evaluation was cut short: what the rest would have cost is unknown
+                self.sim_steps_by_variant = None
         # a job not accounted per order (a re-evaluation: never stoppable) costs every order
         # what it costs ws1bs1
         ws1bs1 = by_variant["ws1bs1"]

@@ -34,6 +34,29 @@ def variant_steps(
     }
 
 
+def variant_sim_steps(
+    envs: tuple[int, ...], sim_steps: dict[int, int], first_dominated: tuple[int, int] | None
+) -> dict[str, int]:
+    """The steps each variant would have had the *simulator* take, from an evaluation that
+    started every one of ``envs`` (a run without stopping): an episode that ended early fills
+    the rest of its horizon without stepping, so environment ``i`` costs at most
+    ``sim_steps[i]`` of its steps. Where a variant stops (see :func:`variant_steps`) it pays
+    the simulated steps up to its stop."""
+    sims = [sim_steps[env] for env in envs]
+    full = sum(sims)
+    if first_dominated is None:
+        return dict.fromkeys(VARIANTS, full)
+    position, step = first_dominated
+    before = sum(sims[:position])
+    cut = before + min(step, sims[position])
+    return {
+        "ws0bs0": full,
+        "ws1bs0": cut + sum(min(1, s) for s in sims[position + 1 :]),
+        "ws0bs1": before + sims[position],
+        "ws1bs1": cut,
+    }
+
+
 def envs_by_variant(n_envs: int, first_dominated: tuple[int, int] | None) -> dict[str, int]:
     """Environments started by each variant (between stopping is what skips environments)."""
     if first_dominated is None:

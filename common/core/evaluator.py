@@ -207,6 +207,7 @@ def evaluate(
     values: dict[int, list[float]] = {}
     partial: dict[int, tuple[list[float], int]] = {}
     steps: dict[int, int] = {}
+    sim_steps: dict[int, int] = {}
     extras: dict = {}
     stopped: StopRecord | None = None
     first_dominated: tuple[int, int] | None = None
@@ -301,6 +302,7 @@ def evaluate(
         finally:
             episode.close()
         steps[env] = done
+        sim_steps[env] = task.simulated_steps(env, done)
         if finished and done == t:
             values[env] = [env_value(s, t, c) for s, c in zip(sums, cap, strict=True)]
             others.settle(env, values[env], [abs(x) for x in values[env]])
@@ -358,6 +360,7 @@ def evaluate(
         worker=worker,
         issuer=job.issuer,
         steps_by_order=by_order,
+        sim_steps=sim_steps,
     )
 
 

@@ -112,6 +112,9 @@ class Result:
     issuer: str = ""
     #: what ws1bs1 would have simulated under each of the job's orders, plus hindsight and floor
     steps_by_order: dict[str, int] = field(default_factory=dict)
+    #: per environment started, the steps the simulator took (``Task.simulated_steps``): fewer
+    #: than ``steps`` where an episode ended early and its horizon was filled without stepping
+    sim_steps: dict[int, int] = field(default_factory=dict)
 
     @property
     def steps_simulated(self) -> int:

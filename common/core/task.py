@@ -167,6 +167,13 @@ class Task(ABC):
         recorded steps."""
         return steps
 
+    def simulated_steps(self, env_id: int, steps: int) -> int:
+        """Of the first ``steps`` steps of the episode just run in ``env_id``, how many the
+        simulator took. All of them, unless an episode fills its horizon after it ended (the
+        gym task after an early termination): those steps count toward the horizon, the bound
+        and every variant's cost, but cost no simulation."""
+        return steps
+
     def render_frame(self, width: int, height: int) -> np.ndarray:
         """An RGB image (height x width x 3, uint8) of the current simulation state.
 

@@ -335,6 +335,7 @@ class GymTask(Task):
         self._instances = instances(config)
         self._envs: dict[int, Any] = {}
         self._rendered: Any = None  # the environment last simulated: the one frames show
+        self._ended_at: dict[int, int] = {}  # per instance, the step its last episode ended
         probe = self._env(0)
         self.spaces = Spaces.of(self._gym, probe, self.env_id)
         self._reward_space = getattr(probe.unwrapped, "reward_space", None)
@@ -481,9 +482,11 @@ class GymTask(Task):
     # ---------------------------------------------------------------- simulation
     def episode(self, genome: np.ndarray, env_id: int, rng: np.random.Generator) -> Episode:
         t = self.steps_per_env
+        self._ended_at[env_id] = t
         for done, (reward, ended) in enumerate(self._rewards(genome, env_id), start=1):
             yield self.normalise(reward)
             if ended:
+                self._ended_at[env_id] = done  # the rest of the horizon costs no env.step
                 # the episode is over: the rest of the horizon is known without simulating it
                 rest = (self._fill,) * len(self._thresholds)
                 for _ in range(t - done):
@@ -505,6 +508,9 @@ class GymTask(Task):
             yield reward, ended
             if ended:
                 return
+
+    def simulated_steps(self, env_id: int, steps: int) -> int:
+        return min(steps, self._ended_at.get(env_id, steps))
 
     def render_frame(self, width: int, height: int) -> np.ndarray:
         from PIL import Image

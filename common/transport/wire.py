@@ -26,9 +26,10 @@ from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
 from evo_iupg.common.core.task import Task
 
-SCHEMA_VERSION = 5  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
+SCHEMA_VERSION = 6  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
 # 4: so do results ("results"); 5: liveliness tokens name a claim under the worker id, and a
-# stopped worker says it is leaving ("leaving")
+# stopped worker says it is leaving ("leaving"); 6: a result says how many steps the simulator
+# took per environment ("sim_steps")
 KINDS = frozenset(
     {
         "hello",
@@ -188,6 +189,7 @@ def result_to_wire(result: Result) -> dict[str, Any]:
         "worker": result.worker,
         "issuer": result.issuer,
         "steps_by_order": {str(k): int(v) for k, v in result.steps_by_order.items()},
+        "sim_steps": {int(k): int(v) for k, v in result.sim_steps.items()},
     }
 
 
@@ -220,6 +222,7 @@ def result_from_wire(body: dict[str, Any]) -> Result:
             worker=str(body["worker"]),
             issuer=str(body["issuer"]),
             steps_by_order={str(k): int(v) for k, v in body["steps_by_order"].items()},
+            sim_steps={int(k): int(v) for k, v in body["sim_steps"].items()},
         )
     except MALFORMED as exc:
         raise WireError(f"malformed result ({type(exc).__name__}: {exc})") from None
