@@ -85,13 +85,22 @@ def _interrupted_line() -> str:
 def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
     """The spec of the run in ``resume``. --resume continues a run as configured: a flag that
     would configure it differently is refused rather than silently ignored (--preset and
-    --stopping only when they differ from the run's own), and so is another task."""
-    from evo_iupg.master.run import spec_from_run_dir
+    --stopping only when they differ from the run's own), and so is another task. Budgets
+    alone may be --set: a run that ended on its budget goes on under a larger one."""
+    from evo_iupg.master.run import BUDGET_KEYS, spec_from_run_dir
 
     spec = spec_from_run_dir(resume)
     p = ctx.params
+    assignments = parse_assignments(p.get("set_") or [])
+    others = sorted(set(assignments) - set(BUDGET_KEYS))
+    if assignments and not others:
+        from evo_iupg.common.core.task import load_task_class
+
+        fields = load_task_class(spec.task_name).config_fields()
+        for key, raw in assignments.items():
+            spec.config[key] = fields[key].parse(key, raw)
     flags = {
-        "--set": bool(p.get("set_")),
+        "--set": bool(others),
         "--config": p.get("config") is not None,
         "--seed": p.get("seed") is not None,
         "--out": p.get("out") is not None,
@@ -102,8 +111,10 @@ def _resumed_spec(ctx: typer.Context, resume: Path, task: str | None) -> Any:
         if source is not None and source.name != "DEFAULT" and p[name] != own:
             given.append(f"--{name} (the run's is {own})")
     if given:
+        budgets = ", ".join(BUDGET_KEYS)
         raise BadInput(
-            f"--resume {resume} continues the run as configured: drop {', '.join(given)}"
+            f"--resume {resume} continues the run as configured: drop {', '.join(given)} "
+            f"(--set may only give a budget: {budgets})"
         )
     if task is not None and task != spec.task_name:
         raise BadInput(f"--resume {resume}: that run is of task {spec.task_name}, not {task}")
@@ -252,7 +263,7 @@ def run(
     n_workers = 0 if deterministic else (3 if workers is None else workers)
     if resume is not None:
         spec = _resumed_spec(ctx, resume, task)
-        if _said_finished(resume):
+        if not set_ and _said_finished(resume):
             return
         out_dir = resume
     else:
@@ -406,7 +417,7 @@ def master(
         raise BadInput("give --listen ENDPOINT (or --connect, or --zenoh-config)")
     if resume is not None:
         spec = _resumed_spec(ctx, resume, task)
-        if _said_finished(resume):
+        if not set_ and _said_finished(resume):
             return
         out_dir = resume
     else:

@@ -244,6 +244,8 @@ def summary(spec: RunSpec, search: Search, dropped_messages: int = 0) -> dict[st
         "discarded_genomes": c.discarded_genomes,
         "void_stops": c.void_stops,
         "void_steps": c.__dict__.get("void_steps", 0),
+        # every budget the run ran under, as `evo run --resume DIR --set budget.*` changed it
+        "budget_changes": list(search.__dict__.get("budget_changes", [])),
         "dropped_messages": dropped_messages,
         "dropped_results": c.unknown_results + c.discarded_results,
         "wall_s": search.wall_s(),
@@ -276,6 +278,8 @@ def restore_search(
     search: Search = state["search"]
     search.attach(task)
     rundir.truncate_events(state["events_offset"])
+    if extended_budget(search, state["spec"], spec):
+        rundir.write_config(spec.to_json())  # the budget it runs under now; the summary has both
     if search.done:  # a finished run resumed: nothing runs again, so nothing more is logged
         return task, search
     search.events.append({"type": "resume", "evaluations": search.counters.evaluations, **resume})
@@ -286,15 +290,44 @@ def restore_search(
     return task, search
 
 
+#: the keys ``evo run --resume DIR --set`` may change: a run that ended on its budget goes on
+BUDGET_KEYS = ("budget.evaluations", "budget.steps", "budget.wall_s", "budget.cpu_s")
+
+
+def extended_budget(search: Search, saved: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
+    """Give ``search`` the budget of ``spec`` where it differs from the checkpoint's
+    (``saved``: its spec); returns what changed ({} if nothing). A run that ended on a budget
+    runs on under the new one; one that met its goal has nothing to extend."""
+    before = {k: (saved.get("config") or {}).get(k) for k in BUDGET_KEYS}
+    after = {k: spec.config[k] for k in BUDGET_KEYS}
+    if all(_as_stored(before[k]) == _as_stored(after[k]) for k in BUDGET_KEYS):
+        return {}
+    if search.done and not search.stop_reason.startswith("budget."):
+        raise BadInput(
+            f"the run ended by {search.stop_reason or 'its goal'}: a larger budget has "
+            "nothing to run"
+        )
+    search.budget = Budget.from_config(spec.config)
+    if search.done and not search.budget.exhausted(
+        search.counters, search.wall_s(), search.cpu_s()
+    ):
+        search.done, search.stop_reason = False, ""
+    change = {"evaluations": search.counters.evaluations, "from": before, "to": after}
+    search.__dict__.setdefault("budget_changes", []).append(change)
+    search.events.append({"type": "budget_extended", **change})
+    return change
+
+
 def _other_run(saved: dict[str, Any], mine: dict[str, Any]) -> str:
     """What tells the run a checkpoint was written by from the run directory's (its
     config.json), or "": a checkpoint copied in from another run must not go on under this
-    one's name. Config keys one of them lacks (added to the task since) are not compared."""
+    one's name. Config keys one of them lacks (added to the task since) are not compared, nor
+    are budgets (``evo run --resume DIR --set budget.*`` extends a run)."""
     for key in ("preset", "stopping"):
         if saved.get(key) != mine[key]:
             return f"{key} {saved.get(key)!r}, not {mine[key]!r}"
     theirs, ours = saved.get("config") or {}, mine["config"]
-    for key in sorted(set(theirs) & set(ours)):
+    for key in sorted((set(theirs) & set(ours)) - set(BUDGET_KEYS)):
         if _as_stored(theirs[key]) != _as_stored(ours[key]):
             return f"config key {key!r} {theirs[key]!r}, not {ours[key]!r}"
     return ""
