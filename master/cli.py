@@ -674,7 +674,9 @@ def _write_reports(
             text, paths, fig7_results = write_campaigns_report(
                 campaigns, out or Path("report"), command, depth, curve_runs
             )
+        from evo_iupg.master.report import campaign_attainment
 
+        paths = [*paths, *campaign_attainment(campaigns, out)]
         print(text, end="")
         for path in paths:
             print(path)
@@ -797,6 +799,23 @@ def bench(
             f"{figures['evaluator_steps_per_s']:.0f} steps/s, "
             f"cost ratio {figures['cost_ratio']:.2f}"
         )
+
+
+@app.command()
+def dashboard(
+    directory: Annotated[Path, typer.Argument(help="a run directory or a campaign directory")],
+    port: Annotated[
+        int, typer.Option(min=0, max=65535, help="port to serve on (0: any free one)")
+    ] = 8765,
+    host: Annotated[
+        str, typer.Option(help="address to listen on (another than 127.0.0.1 opens it to others)")
+    ] = "127.0.0.1",
+) -> None:
+    """A live web page of a run or a campaign (it only reads the directory); Ctrl-C stops it."""
+    from evo_iupg.master.dashboard import serve
+
+    _keeps_no_run()
+    serve(directory, host, port)
 
 
 def router(

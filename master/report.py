@@ -547,6 +547,7 @@ def write_report(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
         t = int(run.spec.get("config", {}).get("steps_per_env", 0) or 0)
         series = fig3_series(run.events, run.population, t or None)
         written += _save(draw_fig3(series, _title(run)), out, "fig3")
+        written += objective_space_figures(run.run_dir, out, _title(run))
     gens = generation_series(run.events)
     if len(gens["generation"]):
         written += _save(draw_generations(gens, _title(run)), out, "generations")
@@ -554,3 +555,257 @@ def write_report(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
     text.write_text(summary_text(run), encoding="utf-8", errors=PATH_BYTES)
     written.append(text)
     return written
+
+
+# ------------------------------------------------------------- objective space
+# The hypervolume after every front change, the front in objective space and the attainment
+# surfaces of a campaign's runs (analysis/indicators.py), read through the API (api.py).
+VARIANT_STYLE = {
+    "ws0bs0": {**REFERENCE, "label": "without stopping (ws0bs0)"},
+    "ws1bs0": {"color": "tab:blue", "linestyle": ":", "label": "within only (ws1bs0)"},
+    "ws0bs1": {"color": "tab:orange", "linestyle": "--", "label": "between only (ws0bs1)"},
+}
+PAIR_LABELS = ("lower quartile", "median", "upper quartile")
+
+
+def objective_pairs(k: int) -> list[tuple[int, int]]:
+    """The 2-D projections drawn of a K-objective space: every pair (one for K = 2)."""
+    return [(i, j) for i in range(k) for j in range(i + 1, k)]
+
+
+def write_hypervolume(run: Any) -> Path | None:
+    """Store ``run``'s hypervolume history beside it (``hypervolume.json``, a few numbers per
+    front change); None when the directory is not writable (the figures need no file)."""
+    from evo_iupg.master.analysis.indicators import HYPERVOLUME_FILE, hypervolume_table
+    from evo_iupg.master.rundir import atomic_write_json
+
+    sha = (run.summary or {}).get("front_history_sha256")
+    table = hypervolume_table(run.front_history, run.objective_names, run.hmax, sha)
+    try:
+        atomic_write_json(run.path / HYPERVOLUME_FILE, table)
+    except OSError:
+        return None
+    return run.path / HYPERVOLUME_FILE
+
+
+def objective_space_figures(run_dir: Path, out: Path, title: str) -> list[Path]:
+    """``hypervolume`` and ``front`` figures of a Pareto-GA run (none when its task cannot be
+    built here to tell the objectives' bounds, or its front never held a member)."""
+    from evo_iupg.master.api import open_run
+
+    run = open_run(run_dir)
+    if run.hmax is None or not run.front_history:
+        return []
+    write_hypervolume(run)
+    shaping = [(int(c["evaluations"]), int(c["steps"])) for c in run.conquered if "steps" in c]
+    end = (run.snapshot().evaluations, run.snapshot().steps_simulated)
+    paths = _save(draw_hypervolume(run.hypervolume, shaping, end, title), out, "hypervolume")
+    return paths + _save(draw_front(run.front, run.objective_names, title), out, "front")
+
+
+def _extended(x: Any, y: Any, end: float) -> tuple[np.ndarray, np.ndarray]:
+    """A step curve carried on to ``end``: the last value holds until the run's end."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if len(x) and end > x[-1]:
+        return np.append(x, end), np.append(y, y[-1])
+    return x, y
+
+
+def draw_hypervolume(
+    hv: Any, shaping: Sequence[tuple[int, int]], end: tuple[int, int], title: str
+) -> Any:
+    """The hypervolume after every front change (a DataFrame as ``Run.hypervolume`` gives)
+    against evaluations and against steps: as the run simulated them and as each variant
+    would have (the same decisions, so the same curve reached after more steps)."""
+    fig = _new_figure(6.5)
+    top, bottom = fig.subplots(2, 1)
+    top.plot(
+        *_extended(hv["evaluations"], hv["hypervolume"], end[0]),
+        drawstyle="steps-post",
+        color="black",
+    )
+    for i, (at, _) in enumerate(shaping):
+        top.axvline(
+            at, color="grey", linestyle="--", linewidth=0.8, label="shaping" if i == 0 else None
+        )
+    top.set_xlabel("evaluations")
+    if shaping:
+        top.legend(loc="lower right", fontsize="small")
+    for variant, style in VARIANT_STYLE.items():
+        steps = hv[f"steps_{variant}"]
+        if not np.array_equal(steps, hv["steps_simulated"]):
+            bottom.plot(steps, hv["hypervolume"], drawstyle="steps-post", **style)
+    bottom.plot(
+        *_extended(hv["steps_simulated"], hv["hypervolume"], end[1]),
+        drawstyle="steps-post",
+        color="black",
+        label="this run",
+    )
+    bottom.set_xlabel("steps simulated")
+    bottom.legend(loc="lower right", fontsize="small")
+    for ax in (top, bottom):
+        ax.set_ylabel("hypervolume\n(normalised)")
+        ax.set_ylim(bottom=0)
+    top.set_title(
+        "(a) of the first front, in [0, hmax]^K, after every change", loc="left", fontsize="small"
+    )
+    bottom.set_title(
+        "(b) the same, against the steps each stopping variant simulates",
+        loc="left",
+        fontsize="small",
+    )
+    fig.suptitle(title)
+    return fig
+
+
+def _panel_height(panels: int) -> float:
+    """The height of a row of ``panels`` square-ish 2-D projections across the page."""
+    return 3.6 if panels > 1 else 4.2
+
+
+def _upper(values: np.ndarray) -> float:
+    """An axis's upper limit with room for the markers at its largest value."""
+    finite = values[np.isfinite(values)]
+    top = float(finite.max()) if finite.size else 0.0
+    return 1.08 * top if top > 0 else 1.0
+
+
+def draw_front(front: Any, names: Sequence[str], title: str, width: float = 8.0) -> Any:
+    """The front in objective space (``Run.front``): every 2-D projection of three objectives,
+    each member coloured by the evaluation at which it joined."""
+    from matplotlib.ticker import MaxNLocator
+
+    pairs = objective_pairs(len(names)) or [(0, 0)]
+    fig = _new_figure(_panel_height(len(pairs)))
+    fig.set_size_inches(width if len(pairs) > 1 else 0.7 * width, fig.get_size_inches()[1])
+    axes = np.atleast_1d(fig.subplots(1, len(pairs)))
+    joined = np.asarray(front["joined"], dtype=float)
+    known = np.isfinite(joined)
+    scatter = None
+    for ax, (i, j) in zip(axes, pairs, strict=True):
+        x = np.asarray(front[names[i]], dtype=float)
+        y = np.asarray(front[names[j]], dtype=float) if i != j else joined
+        ax.scatter(x[~known], y[~known], color="0.5", s=18)
+        if known.any():
+            scatter = ax.scatter(x[known], y[known], c=joined[known], cmap="viridis", s=18)
+        ax.set_xlabel(names[i])
+        ax.set_ylabel(names[j] if i != j else "joined at evaluation")
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.set_xlim(0, _upper(x))
+        ax.set_ylim(0, _upper(y))
+    if scatter is not None and pairs[0][0] != pairs[0][1]:
+        fig.colorbar(scatter, ax=list(axes), label="joined the front at evaluation")
+    fig.suptitle(f"{title}: front of {len(front)}", fontsize="medium")
+    return fig
+
+
+# --------------------------------------------------------------- attainment
+@dataclass(frozen=True)
+class FrontGroup:
+    """Runs of one objective space (task and objectives), their final fronts by label (the
+    stopping variant and the ``set`` values that differ within the group)."""
+
+    name: str
+    names: tuple[str, ...]
+    hmax: np.ndarray
+    fronts: dict[str, list[np.ndarray]]
+
+
+def _label(entry: dict[str, Any], varying: Sequence[str]) -> str:
+    overrides = entry.get("set") or {}
+    parts = [str(entry.get("stopping"))]
+    parts += [f"{k}={overrides.get(k)}" for k in varying]
+    return ", ".join(parts)
+
+
+def _varying_keys(entries: Sequence[dict[str, Any]]) -> list[str]:
+    """The ``set`` keys whose values differ between ``entries`` (a key some lack counts)."""
+    sets = [e.get("set") or {} for e in entries]
+    keys = sorted({k for s in sets for k in s})
+    return [k for k in keys if len({repr(s.get(k)) for s in sets}) > 1]
+
+
+def front_groups(campaign: Any) -> list[FrontGroup]:
+    """The done runs of ``campaign`` (an ``api.Campaign``) with two or three objectives,
+    grouped by objective space, each run's final front (best.json) under its label."""
+    by_space: dict[tuple, list[tuple[dict[str, Any], Any]]] = {}
+    for entry in campaign.entries:
+        if entry.get("status") != "done":
+            continue
+        run = campaign.run(entry["name"])
+        if run.hmax is None or not 2 <= len(run.objective_names) <= 3:
+            continue
+        key = (run.task_name, tuple(run.objective_names), tuple(run.hmax))
+        by_space.setdefault(key, []).append((entry, run))
+    groups = []
+    for (task, names, hmax), members in by_space.items():
+        varying = _varying_keys([e for e, _ in members])
+        fronts: dict[str, list[np.ndarray]] = {}
+        for entry, run in members:
+            fronts.setdefault(_label(entry, varying), []).append(run.best_front())
+        groups.append(FrontGroup(f"{task}-{'-'.join(names)}", names, np.array(hmax), fronts))
+    return groups
+
+
+def draw_attainment(group: FrontGroup, title: str) -> Any:
+    """The median (solid) and quartile (dashed) attainment surfaces of each label's runs, in
+    every 2-D projection of the group's objective space."""
+    from evo_iupg.master.analysis.indicators import QUARTILES, attainment_surfaces, staircase
+
+    pairs = objective_pairs(len(group.names))
+    legend_rows = -(-len(group.fronts) // 2)
+    fig = _new_figure(_panel_height(len(pairs)) + 0.6 + 0.25 * legend_rows)
+    if len(pairs) == 1:
+        fig.set_size_inches(5.5, fig.get_size_inches()[1])
+    axes = np.atleast_1d(fig.subplots(1, len(pairs)))
+    colours = [f"C{i}" for i in range(len(group.fronts))]
+    for ax, (i, j) in zip(axes, pairs, strict=True):
+        for colour, (label, fronts) in zip(colours, group.fronts.items(), strict=True):
+            projected = [f[:, [i, j]] for f in fronts]
+            surfaces = attainment_surfaces(projected, group.hmax[[i, j]], QUARTILES)
+            for p, surface in surfaces.items():
+                median = p == 50
+                ax.plot(
+                    *staircase(surface),
+                    color=colour,
+                    linewidth=1.6 if median else 0.8,
+                    linestyle="-" if median else "--",
+                    label=f"{label} (n={len(fronts)})" if median else None,
+                )
+        ax.set_xlabel(group.names[i])
+        ax.set_ylabel(group.names[j])
+        ax.set_xlim(left=0)
+        ax.set_ylim(bottom=0)
+    handles, labels = axes[0].get_legend_handles_labels()  # the medians, one per label
+    fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize="small")
+    fig.suptitle(
+        f"{title}: attainment surfaces of the final fronts over seeds "
+        "(median solid, quartiles dashed)",
+        fontsize="medium",
+    )
+    return fig
+
+
+def write_attainment(campaign_dir: Path, out: Path) -> list[Path]:
+    """``attainment-<task>-<objectives>`` figures of a campaign's done runs, one per objective
+    space of two or three objectives; the paths written."""
+    from evo_iupg.master.api import open_campaign
+    from evo_iupg.master.rundir import path_safe
+
+    campaign = open_campaign(campaign_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    for group in front_groups(campaign):
+        fig = draw_attainment(group, campaign.name)
+        paths += _save(fig, out, f"attainment-{path_safe(group.name)}")
+    return paths
+
+
+def campaign_attainment(campaign_dirs: Sequence[Path], out: Path | None) -> list[Path]:
+    """The attainment figures of ``evo report`` on campaign directories: in ``out`` (default
+    CAMPAIGN_DIR/report) for one, in ``out/<campaign>`` (default report/<campaign>) for
+    several."""
+    if len(campaign_dirs) == 1:
+        return write_attainment(campaign_dirs[0], out or Path(campaign_dirs[0]) / "report")
+    base = out or Path("report")
+    return [p for d in campaign_dirs for p in write_attainment(d, base / Path(d).name)]
