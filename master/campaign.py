@@ -748,6 +748,7 @@ def _run_held(
             write_cost_table(run_dir)
         except BadInput as exc:  # the run is done whatever its table: the report rebuilds it
             print(f"{run_dir}: no cost table written ({exc})", flush=True)
+        _store_hypervolume(run_dir)
         index.set_status(i, DONE, summary=summary)
         print(
             f"{run_dir}: done, success={summary['success']} ({summary['stop_reason']}) "
@@ -755,6 +756,20 @@ def _run_held(
             f"(no stopping: {summary['steps_by_variant']['ws0bs0']})",
             flush=True,
         )
+
+
+def _store_hypervolume(run_dir: Path) -> None:
+    """The front's hypervolume after every change (hypervolume.json, a few numbers per change):
+    kept with the compact data, which holds no events to replay it from."""
+    from evo_iupg.master.api import open_run
+    from evo_iupg.master.report import write_hypervolume
+
+    try:
+        run = open_run(run_dir)
+        if run.hmax is not None and run.front_history:
+            write_hypervolume(run)
+    except BadInput as exc:  # the run is done whatever its figures: the report redraws them
+        print(f"{run_dir}: no hypervolume written ({exc})", flush=True)
 
 
 def _failed(index: CampaignIndex, i: int, run_dir: Path, error: str) -> None:

@@ -184,6 +184,9 @@ def test_a_campaign_runs_every_entry_once_per_seed_and_stopping_and_indexes_them
         # each finished run leaves the compact table the campaign report reads
         cost = json.loads((run_dir / "cost.json").read_text())
         assert cost["front_history_sha256"] == summary["front_history_sha256"]
+        if run["task"] == "quadruped":  # and a Pareto run its front's hypervolume history
+            kept = json.loads((run_dir / "hypervolume.json").read_text())
+            assert kept["front_history_sha256"] == summary["front_history_sha256"]
     quadruped = data["runs"][2]
     assert quadruped["set"] == {"budget.evaluations": 16}
     assert quadruped["summary"]["evaluations"] == 16  # the override reached the run
