@@ -458,12 +458,14 @@ def test_one_remote_worker_follows_a_two_run_campaign_without_restarting(tmp_pat
     assert data["campaign_id"] == "remote"
     assert [r["status"] for r in data["runs"]] == ["done", "done"]
     assert [r["run_id"] for r in data["runs"]] == ["remote-1", "remote-2"]
-    # the same worker process (its id carries its pid) evaluated every job of both runs
-    me = f"{socket.gethostname()}-{worker.pid}"
+    # the same worker process (its id carries its host and pid) evaluated every job of both runs
+    me = f"{socket.gethostname()}-{worker.pid}-"
+    ids: set[str] = set()
     for run in data["runs"]:
         run_dir = out / run["dir"]
         jobs = evaluations(run_dir)
-        assert jobs and {e["worker"] for e in jobs} == {me}, run["name"]
+        ids |= {e["worker"] for e in jobs}
+        assert jobs and len(ids) == 1 and next(iter(ids)).startswith(me), (run["name"], ids)
         assert run["summary"]["workers_seen"] == 1 and run["summary"]["run_id"] == run["run_id"]
     assert "in 2 runs (remote-1, remote-2)" in w_out, w_out
 

@@ -3,6 +3,7 @@ default-deny access control), and the compose file runs the commands the docs sh
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import shutil
@@ -19,6 +20,7 @@ from evo_iupg.master.cli import master_app, router_app, worker_app
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.service import MasterService
+from evo_iupg.worker import service as worker_service
 from evo_iupg.worker.service import Worker
 from harness import drive, refused_a_link
 
@@ -157,44 +159,146 @@ def documented_commands() -> list[str]:
     ]
 
 
-def test_compose_file_parses_and_runs_the_documented_commands():
+def command_argv(service: dict) -> list[str]:
+    command = service["command"]
+    return command if isinstance(command, list) else shlex.split(command)
+
+
+def parses(argv: list[str]) -> None:
+    """The real command line accepts ``argv`` (parsed, not run)."""
+    program, *args = argv
+    app = {"evo-master": master_app, "evo-worker": worker_app, "evo-router": router_app}[program]
+    typer.main.get_command(app).make_context(program, list(args))
+
+
+def seconds(duration: str) -> float:
+    """A compose duration (``2m``, ``10s``, ``1m30s``) in seconds."""
+    parts = re.findall(r"(\d+(?:\.\d+)?)(h|ms|m|s)", duration)
+    assert parts and "".join(n + u for n, u in parts) == duration, duration
+    scale = {"h": 3600.0, "m": 60.0, "s": 1.0, "ms": 1e-3}
+    return sum(float(n) * scale[u] for n, u in parts)
+
+
+def test_compose_file_runs_a_master_and_one_scalable_worker_service_as_documented():
     compose = yaml.safe_load((DEPLOY / "docker-compose.yml").read_text())
     services = compose["services"]
-    workers = [s for s in services if s.startswith("worker")]
-    assert "master" in services and len(workers) == 3
+    assert set(services) == {"master", "worker"}  # docker compose up --scale worker=N
     docs = documented_commands()
-    for name in ["master", *workers]:
-        command = services[name]["command"]
-        argv = command if isinstance(command, list) else shlex.split(command)
+    for name, service in services.items():
+        argv = command_argv(service)
         assert " ".join(argv) in docs, f"{name}: {argv!r} is not in docs/deploy.md"
-        # and the real command line accepts it (parsed, not run)
-        program, *args = argv
-        app = {"evo-master": master_app, "evo-worker": worker_app}[program]
-        typer.main.get_command(app).make_context(program, list(args))
+        parses(argv)
+        # one image for both, built from deploy/Dockerfile, the name build-image.sh gives it
+        assert service["image"] == "evo-iupg:local" and service["init"] is True
+        assert service["build"]["dockerfile"] == "deploy/Dockerfile"
+        assert service["build"]["context"] == ".."
+    assert "container_name" not in services["worker"] and "ports" not in services["worker"]
+    assert command_argv(services["worker"])[-1] == "tcp/master:7447"  # the service name
+    assert services["master"]["volumes"] == ["runs:/runs"] and "runs" in compose["volumes"]
+    # SIGTERM: the master writes checkpoint and summary; SIGKILL must not come before that
+    assert seconds(services["master"]["stop_grace_period"]) >= 60
+    assert seconds(services["worker"]["stop_grace_period"]) > worker_service.LEAVING_WAIT_S
+    assert (DEPLOY / "build-image.sh").read_text().count("evo-iupg:local") >= 1
+
+
+def test_loopback_override_keeps_the_stack_on_this_hosts_loopback():
+    """deploy/docker-compose.loopback.yml (deploy/smoke.sh's): host networking, every endpoint
+    on 127.0.0.1, the same programs with the documented options."""
+    override = yaml.safe_load((DEPLOY / "docker-compose.loopback.yml").read_text())
+    services = override["services"]
+    assert set(services) == {"master", "worker"}
+    defaults = {"EVO_RUN_ID": "r1", "EVO_PORT": "7447", "EVO_EVALUATIONS": "80"}
+    defaults["EVO_THRESHOLDS"] = "0.03,0.03,0.03"
+    for name, service in services.items():
+        assert service["network_mode"] == "host", name
+        text = service["command"]
+        used = set(re.findall(r"\$\{(\w+):-[^}]*\}", text))
+        assert used <= set(defaults) and "$" not in re.sub(r"\$\{\w+:-[^}]*\}", "", text)
+        argv = shlex.split(re.sub(r"\$\{(\w+):-[^}]*\}", lambda m: defaults[m[1]], text))
+        parses(argv)
+        endpoint = argv[argv.index("--listen" if name == "master" else "--connect") + 1]
+        assert endpoint == "tcp/127.0.0.1:7447", (name, endpoint)
+        assert argv[argv.index("--run-id") + 1] == "r1"
 
 
 def test_second_site_compose_file_runs_a_router_and_documented_commands():
     compose = yaml.safe_load((DEPLOY / "docker-compose.site-b.yml").read_text())
     services = compose["services"]
-    assert "router" in services and sum(s.startswith("worker") for s in services) == 2
+    assert set(services) == {"router", "worker"}
     docs = documented_commands()
-    apps = {"evo-worker": worker_app, "evo-router": router_app}
     for name, service in services.items():
-        argv = shlex.split(service["command"])
+        argv = command_argv(service)
         config = argv[argv.index("--zenoh-config") + 1] if "--zenoh-config" in argv else None
         if config is not None:  # the docs name the file in the repository, compose its mount
             assert (DEPLOY / "zenoh" / Path(config).name).exists()
             argv[argv.index(config)] = f"deploy/zenoh/{Path(config).name}"
         assert " ".join(argv) in docs, f"{name}: {argv!r} is not in docs/deploy.md"
-        typer.main.get_command(apps[argv[0]]).make_context(argv[0], argv[1:])
-    assert "--connect tcp/router:7448 --zenoh-config" in services["worker1"]["command"]
+        parses(argv)
+    assert "--connect tcp/router:7448 --zenoh-config" in services["worker"]["command"]
     assert "router-site-b.json5" in services["router"]["command"]
 
 
-def test_the_image_copies_every_folder_the_package_installs():
+def test_the_image_installs_every_folder_the_package_has_from_a_base_and_a_wheelhouse():
     with open(ROOT / "pyproject.toml", "rb") as fh:
         package_dirs = set(tomllib.load(fh)["tool"]["setuptools"]["package-dir"].values())
     dockerfile = (DEPLOY / "Dockerfile").read_text()
     copied = set(re.findall(r"^COPY (\S+) \./\1$", dockerfile, re.M))
-    assert package_dirs <= copied, package_dirs - copied
-    assert re.search(r"^RUN pip install [^\n]*\.(\s|$)", dockerfile, re.M)
+    top = {d.split("/")[0] for d in package_dirs}  # master/x is copied with master
+    assert top <= copied, top - copied
+    assert re.search(r"^ARG BASE=python:3\.11-slim$", dockerfile, re.M)
+    assert re.search(r"^FROM \$\{BASE\}$", dockerfile, re.M)
+    assert "COPY deploy/wheels " in dockerfile  # a wheelhouse, installed with no index:
+    assert "pip install --no-cache-dir --no-index" in dockerfile
+    assert re.search(r"pip install [^\n]*\. &&", dockerfile)  # the project, from its source
+    # the build context lets in what the image copies, and not the work tree (.venv, runs)
+    ignore = (ROOT / ".dockerignore").read_text().split("\n")
+    assert "*" in ignore
+    let_in = {line[1:] for line in ignore if line.startswith("!")}
+    assert top | {"pyproject.toml", "README.md", "deploy/wheels"} <= let_in
+    assert (DEPLOY / "wheels" / ".gitignore").exists()  # COPY needs the folder, empty or not
+
+
+def docker_unavailable() -> str | None:
+    """Why deploy/smoke.sh cannot run here, or None (it starts dockerd itself, as root)."""
+    if shutil.which("docker") is None:
+        return "no docker CLI on PATH (Debian: apt-get install docker.io docker-compose)"
+    v2 = subprocess.run(
+        ["docker", "compose", "version"], capture_output=True, timeout=60, check=False
+    )
+    if shutil.which("docker-compose") is None and v2.returncode != 0:
+        return "no docker compose here (Debian: apt-get install docker-compose)"
+    if (
+        subprocess.run(["docker", "info"], capture_output=True, timeout=60, check=False).returncode
+        == 0
+    ):
+        return None
+    if shutil.which("dockerd") is None:
+        return "no Docker daemon answers and no dockerd to start (apt-get install docker.io)"
+    if os.geteuid() != 0:
+        return "no Docker daemon answers, and only root can start dockerd"
+    return None
+
+
+NO_DOCKER = docker_unavailable()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(NO_DOCKER is not None, reason=str(NO_DOCKER))
+def test_the_compose_stack_completes_runs_through_a_killed_worker_and_a_resumed_master():
+    """deploy/smoke.sh: the image built offline, a master and three workers complete a run; a
+    worker container SIGKILLed mid-run, its job requeued; the master container stopped and
+    brought back with --resume on the same volume, the run complete and its count intact."""
+    result = subprocess.run(
+        ["bash", str(DEPLOY / "smoke.sh")],
+        capture_output=True,
+        text=True,
+        timeout=1500,
+        check=False,
+    )
+    said = result.stdout + result.stderr
+    assert result.returncode == 0, said[-4000:]
+    assert "smoke: 60 evaluations by 3 workers on one hostname" in said, said
+    assert re.search(r"smoke: stopped at \d+ evaluations, .*workers lost [1-9]", said), said
+    assert "jobs requeued 0" not in said, said
+    assert re.search(r"smoke: resumed from \d+ evaluations \(kept\) to 600", said), said
+    assert "passed" in said.splitlines()[-1], said

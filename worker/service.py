@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import secrets
 import socket
 import time
 from collections.abc import Callable, Sequence
@@ -57,6 +58,10 @@ from evo_iupg.common.transport.wire import (
 )
 
 log = logging.getLogger("evo.worker")
+#: the line naming the run a worker joined: said at INFO, and shown where the program's logging
+#: shows only warnings (evo-worker without --verbose), so that a container's log names its run
+joined_log = logging.getLogger("evo.worker.joined")
+joined_log.setLevel(logging.INFO)
 
 REPLY_KINDS = frozenset({"jobs", "idle", "done"})
 # A worker asks for as many jobs as it evaluates in about BATCH_S (its running mean), at most
@@ -103,8 +108,12 @@ class WorkerStats:
         return self.last_job - self.first_job
 
 
-def default_worker_id() -> str:
-    return f"{socket.gethostname()}-{os.getpid()}"
+def default_worker_id(hostname: str | None = None, pid: int | None = None) -> str:
+    """``<hostname>-<pid>-<6 hex digits>``: the host and process say where a worker runs, and
+    the random suffix keeps two processes apart that share both, as containers on one host's
+    network do (one hostname) when each runs the worker as the same pid (``init: true``)."""
+    host = socket.gethostname() if hostname is None else hostname
+    return f"{host}-{os.getpid() if pid is None else pid}-{secrets.token_hex(3)}"
 
 
 def open_waiting(config: zenoh.Config, max_idle_s: float = 0.0) -> zenoh.Session:
@@ -264,7 +273,13 @@ class Worker:
             why = f"worker {self.worker_id} cannot run task {task_name}: {error}"
             raise BadInput(why) from None
         self._spec = spec
-        log.info("worker %s: task %s, stopping %s", self.worker_id, spec["task"], spec["stopping"])
+        joined_log.info(
+            "worker %s joined run %s (task %s, stopping %s)",
+            self.worker_id,
+            self.keys.run_id,
+            spec["task"],
+            spec["stopping"],
+        )
         return True
 
     # ---------------------------------------------------------------------- loop

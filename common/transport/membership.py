@@ -8,6 +8,7 @@ answers once however many hold it, and the second process could not be told from
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 import uuid
@@ -18,6 +19,8 @@ import numpy as np
 import zenoh
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.transport.session import Keys
+
+log = logging.getLogger("evo.worker")
 
 #: how long a twin that saw another holder of its id waits before it tries again (s)
 RETRY_PAUSE_S = (0.1, 0.6)
@@ -88,6 +91,9 @@ def claim_worker_id(session: zenoh.Session, keys: Keys, worker_id: str, wait_s: 
     rng = np.random.default_rng(int(claim, 16))
     key = keys.worker(worker_id, claim)
     deadline = time.monotonic() + wait_s
+    # seen held once: perhaps a twin started at the same moment, which also withdraws; seen
+    # held again after the pause: the id is someone else's, and this process says so at once
+    seen = 0
     while True:
         token = session.liveliness().declare_token(key)
         try:
@@ -99,6 +105,15 @@ def claim_worker_id(session: zenoh.Session, keys: Keys, worker_id: str, wait_s: 
         if not others:
             return token
         token.undeclare()
+        seen += 1
+        if seen == 2 and time.monotonic() < deadline:
+            log.warning(
+                "worker id %r is in use by another worker of run %r: waiting up to %.0f s for "
+                "it to go, then leaving (give each worker its own --id)",
+                worker_id,
+                keys.run_id,
+                wait_s,
+            )
         if time.monotonic() >= deadline:
             raise BadInput(
                 f"worker id {worker_id!r} is in use by another worker of run "
