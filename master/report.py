@@ -732,7 +732,10 @@ def front_groups(campaign: Any) -> list[FrontGroup]:
     for entry in campaign.entries:
         if entry.get("status") != "done":
             continue
-        run = campaign.run(entry["name"])
+        try:
+            run = campaign.run(entry["name"])
+        except BadInput:  # a run kept without its config (older compact data): no space known
+            continue
         if run.hmax is None or not 2 <= len(run.objective_names) <= 3:
             continue
         key = (run.task_name, tuple(run.objective_names), tuple(run.hmax))

@@ -20,6 +20,7 @@ from evo_iupg.master.analysis.costs import (
     COST_FILE,
     EPOCH_KEYS,
     FRONT_KEYS,
+    RUN_TABLE_KEYS,
     RUN_TOTAL_KEYS,
     SAVEABLE_KEYS,
     SHAPING_KEYS,
@@ -632,7 +633,7 @@ def tiny_pairs(tmp_path_factory):
 def test_a_run_directory_becomes_the_campaigns_cost_table(tiny_pairs):
     _, dirs = tiny_pairs
     table = cost_table(dirs[0])
-    assert tuple(table) == TABLE_KEYS
+    assert tuple(table) == TABLE_KEYS + RUN_TABLE_KEYS
     # what bench/symreg_paper.py records in-process for the same run
     spec = resolve_spec("symreg", "tiny", "none", None, {}, 1)
     task, search = build(spec)
@@ -831,7 +832,7 @@ def test_a_symreg_runs_cost_file_is_its_fig7_table(tiny_pairs):
     _, dirs = tiny_pairs
     path = write_cost_table(dirs[0])
     assert read(path) == json.loads(json.dumps(cost_table(dirs[0])))
-    assert sorted(read(path)) == sorted(TABLE_KEYS)
+    assert sorted(read(path)) == sorted(TABLE_KEYS + RUN_TABLE_KEYS)
 
 
 def make_campaign(root, runs, pending=1, keep_costs=True):

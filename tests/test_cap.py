@@ -246,7 +246,7 @@ PAIRS = [
     ("quadruped", {"dominance": "pareto"}, 3),
     ("arm", {"objectives": "010", "dominance": "pareto", "budget.evaluations": 20}, 1),
     ("arm", {"objectives": "111", "dominance": "pareto", "budget.evaluations": 20}, 1),
-    ("gym", TARGETS, 2),
+    ("gym", TARGETS, 1),
 ]
 
 

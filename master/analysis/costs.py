@@ -49,6 +49,8 @@ TABLE_KEYS = (
     "front_history_sha256",
     "wall_s",
 )
+#: what a run directory's table adds to bench/symreg_paper.py's: every variant's whole cost
+RUN_TABLE_KEYS = ("steps_by_variant",)
 SERIES_KEYS = ("generation", "steps", "cpu_s", "best_error")
 MODES = ("none", "both")
 
