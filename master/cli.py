@@ -5,6 +5,7 @@ Bad input: one line on stderr, exit code 2; no traceback.
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import sys
@@ -238,7 +239,10 @@ def run(
     ] = None,
     seed: SeedOpt = None,
     stopping: StoppingOpt = "both",
-    preset: PresetOpt = "paper",
+    preset: Annotated[
+        str,
+        typer.Option(help="small (the default), paper, tiny (quadruped and arm: also medium)"),
+    ] = "small",
     config: ConfigOpt = None,
     set_: SetOpt = None,
     out: OutOpt = None,
@@ -271,6 +275,8 @@ def run(
             raise BadInput("give a TASK to run (or --resume RUN_DIR)")
         spec = resolve_spec(task, preset, stopping, config, parse_assignments(set_ or []), seed)
         out_dir = out or default_out_dir(spec)
+    if workers is not None:  # asked for by name: the default 3 is the README's, cores or not
+        _warn_past_cores(workers)
     if n_workers > 0:
         from evo_iupg.master.embedded import run_embedded
 
@@ -280,6 +286,18 @@ def run(
     else:
         result = run_serial(spec, out_dir, show_progress=not quiet, resume=resume is not None)
     _print_result(out_dir, result)
+
+
+def _warn_past_cores(workers: int) -> None:
+    """One line when local workers outnumber the cores: they share them, so each job is
+    slower and the run no faster."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if cores and workers > cores:
+        print(
+            f"evo: warning: --workers {workers} is more than the {cores} cores here: the "
+            "workers share them, so the run gets no faster",
+            file=sys.stderr,
+        )
 
 
 def _said_finished(run_dir: Path) -> bool:
@@ -852,6 +870,26 @@ router_app = _program_of(router)
 def router_main() -> int:
     """Entry point of ``evo-router``."""
     return run_typer_app(router_app, "evo-router")
+
+
+#: what ``evo --help`` lists for each command: whole, within 80 columns (click cuts a
+#: command's first docstring sentence to the terminal's width, mid-word)
+SHORT_HELP = {
+    "run": "Run one experiment here, or continue one (--resume).",
+    "campaign": "Run every run of a plan; run it again to resume.",
+    "master": "Serve a run to evo-worker processes over Zenoh.",
+    "worker": "Evaluate the jobs of an evo-master's run.",
+    "replay": "Re-simulate a stored genome and check its fitness.",
+    "report": "Figures and tables of runs or campaigns.",
+    "config": "List a task's config keys, values, ranges and help.",
+    "check": "Check a task keeps the contract stopping relies on.",
+    "bench": "Evaluator steps/s against raw physics stepping.",
+    "dashboard": "A live web page of a run or a campaign.",
+    "router": "Join a second site's workers to the master.",
+}
+for _info in app.registered_commands:
+    _name = _info.name or _info.callback.__name__.replace("_", "-")
+    _info.short_help = SHORT_HELP.get(_name, _info.short_help)
 
 
 def main(argv: list[str] | None = None) -> int:

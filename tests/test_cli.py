@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 
 import pytest
@@ -368,3 +369,33 @@ def test_evo_config_keeps_its_columns_within_the_terminal(monkeypatch):
     printed = res.stdout.splitlines()
     assert printed == describe_fields(cls.config_fields(), cls.presets, "medium", width=120)
     assert printed != lines
+
+
+def test_evo_help_lists_every_command_with_its_whole_description():
+    res = evo("--help")
+    assert res.returncode == 0
+    listed = res.stdout.split("Commands:", 1)[1].strip().splitlines()
+    assert len(listed) >= 11
+    for line in listed:
+        _name, text = line.split(maxsplit=1)
+        assert text.endswith(".") and not text.endswith("..."), line
+        assert len(line) <= 80, line
+
+
+def test_a_bare_evo_run_takes_the_small_preset(tmp_path):
+    out = tmp_path / "q"
+    res = evo("run", "quadruped", "--workers", "0", "--quiet", "--set", "budget.evaluations=2",
+              "--out", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / "config.json").read_text())["preset"] == "small"
+
+
+def test_more_local_workers_than_cores_is_said_in_one_line(tmp_path):
+    cores = len(os.sched_getaffinity(0))
+    res = evo("run", "quadruped", "--preset", "tiny", "--workers", str(cores + 1), "--quiet",
+              "--set", "budget.evaluations=4", "--out", str(tmp_path / "q"))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    warned = [line for line in res.stderr.splitlines() if "warning" in line]
+    assert (
+        len(warned) == 1 and f"--workers {cores + 1}" in warned[0] and f"{cores} cores" in warned[0]
+    )
