@@ -375,6 +375,7 @@ def summary_text(run: RunData) -> str:
         budget = [e.get("reason") for e in run.events if e.get("type") == "budget"]
         reason = budget[-1] if budget else "unknown (interrupted?)"
         lines.append(f"success: unknown  stop_reason: {reason}")
+    lines += best_expression_lines(run.run_dir)
     n_eval = int(s.get("evaluations", len(evals)))
     n_stop = int(s.get("stopped_evaluations", sum(is_stopped(e) for e in evals)))
     share = f" ({100.0 * n_stop / n_eval:.1f}%)" if n_eval else ""
@@ -405,6 +406,20 @@ def summary_text(run: RunData) -> str:
     lines.append(f"front_history_sha256: {s.get('front_history_sha256', 'not available')}")
     lines.append(f"malformed event lines skipped: {run.malformed_lines}")
     return "\n".join(lines) + "\n"
+
+
+def best_expression_lines(run_dir: Path) -> list[str]:
+    """The best genome as its task writes it out (symreg: its expression and error), from
+    best.json; nothing for tasks whose genomes have no written form."""
+    path = Path(run_dir) / "best.json"
+    best = read_json(path) if path.is_file() else None
+    first = best[0] if isinstance(best, list) and best and isinstance(best[0], dict) else {}
+    expression = first.get("expression")
+    if not isinstance(expression, str):
+        return []
+    error = first.get("error")
+    said = f" (error {float(error):.6g})" if isinstance(error, int | float) else ""
+    return [f"best: {expression}{said}"]
 
 
 def _notes_snapshot(run: RunData, evals: Sequence[Event], steps: int) -> Snapshot:
@@ -459,15 +474,18 @@ REFERENCE = {"color": "0.6", "linewidth": 2.0}  # the paper's grey lines: what s
 
 
 def draw_fig3(series: Fig3Series, title: str) -> Any:
+    from matplotlib.ticker import MaxNLocator
+
     fig = _new_figure(10.0)
     axes = fig.subplots(4, 1, sharex=True)
     a, b, c, d = axes
     w = series.window
     a.plot(series.x, series.best, label=f"best of the last {w} completed")
     a.plot(series.x, series.mean, label=f"mean of the same {w}")
-    a.set_ylabel("fitness\n(product)")
+    a.set_ylabel("fitness\n(product of\nobjectives)")
     b.plot(series.x, series.front_size, color="tab:green")
     b.set_ylabel("front size")
+    b.yaxis.set_major_locator(MaxNLocator(integer=True))  # a count of genomes
     c.plot(series.x, series.envs_without_between, **REFERENCE, label="without between stopping")
     c.plot(series.x, series.envs, color="black", label="started")
     c.set_ylabel("environments\nper genome")
@@ -477,8 +495,8 @@ def draw_fig3(series: Fig3Series, title: str) -> Any:
     d.set_xlabel("evaluations")
     captions = {
         a: f"(a) over the last {w} completed evaluations (stopped ones and re-evaluations "
-        "left out)",
-        b: "(b)",
+        "left out); one number per genome, the product of its objectives, as the paper plots",
+        b: "(b) genomes on the first front after each evaluation",
         c: f"(c) mean over the last {w} genomes; grey: their training sets in full",
         d: f"(d) mean over the last {w} genomes; grey: their started environments in full",
     }

@@ -383,3 +383,13 @@ def test_a_campaign_of_symreg_runs_with_stopping_only_gets_each_runs_savings(tmp
         full = summary["steps_by_variant"]["ws0bs0"]
         both = 100.0 * (1.0 - summary["steps_by_variant"]["ws1bs1"] / full)
         assert f"| {full} |" in row and f"{both:.1f} %" in row
+
+
+def test_a_symreg_runs_summary_names_its_best_expression(tmp_path):
+    run = tmp_path / "s"
+    res = evo("run", "symreg", "--preset", "tiny", "--workers", "0", "--quiet", "--out", str(run))
+    assert res.returncode == 0, res.stderr
+    assert evo("report", str(run), "--out", str(tmp_path / "rep")).returncode == 0
+    best = json.loads((run / "best.json").read_text())[0]
+    text = (tmp_path / "rep" / "summary.txt").read_text()
+    assert f"best: {best['expression']} (error {best['error']:.6g})" in text.splitlines()
