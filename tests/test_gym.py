@@ -3,6 +3,7 @@ command a user runs (real gymnasium environments, real processes)."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_runner import evo, evo_all
+from cli_runner import command, evo, evo_all
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import BrokenEpisode, evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
@@ -398,3 +399,26 @@ def test_an_environments_warnings_are_said_once_per_run_through_the_log(tmp_path
     said = [line for line in res.stderr.splitlines() if "precision lowered" in line]
     assert len(said) == 1, res.stderr  # one line, though three instances were made
     assert "UserWarning" not in res.stderr and "warnings.warn" not in res.stderr
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("mujoco") is None, reason="needs MuJoCo: pip install -e '.[mujoco]'"
+)
+def test_a_mujoco_environment_runs_and_replays_to_a_gif_without_a_display(tmp_path):
+    """Hopper-v5 on a machine with no display: the run, then frames through EGL, which the
+    task picks when neither DISPLAY nor MUJOCO_GL is set (GLFW would need a display)."""
+    run = tmp_path / "hopper"
+    res = evo("run", "gym", "--preset", "tiny", "--workers", "0", "--quiet", "--set",
+              "env_id=Hopper-v5", "--set", "reward_bounds=-2,4", "--set", "budget.evaluations=12",
+              "--out", str(run), timeout=240)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["simulator_steps"] <= summary["steps_simulated"]  # a hopper that falls ends
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "MUJOCO_GL")}
+    gif = tmp_path / "h.gif"
+    replay = subprocess.run(
+        [*command("evo"), "replay", str(run), "--gif", str(gif)],
+        capture_output=True, text=True, timeout=240, env=env, check=False,
+    )  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    assert gif.stat().st_size > 0 and "= logged" in replay.stdout + replay.stderr
