@@ -289,6 +289,7 @@ class Progress:
         interval_s: float = 0.25,
         plain_interval_s: float = 5.0,
         console: Console | None = None,
+        run_id: str | None = None,
     ) -> None:
         self.enabled = enabled
         self.console = console or Console(stderr=True)
@@ -299,8 +300,11 @@ class Progress:
         self._search: Any = None
         self._workers_alive: int | None = None
         self._printed: Snapshot | None = None
+        # a distributed run names its id too: a container's log then says which run it serves
+        served = f"run {run_id}: " if run_id else ""
         self.title = (
-            f"{spec.task_name} [{spec.preset}] seed {spec.seed} stopping {spec.stopping.name}"
+            f"{served}{spec.task_name} [{spec.preset}] seed {spec.seed} "
+            f"stopping {spec.stopping.name}"
         )
 
     def __enter__(self) -> Progress:

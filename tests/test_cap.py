@@ -18,7 +18,7 @@ from evo_iupg.common.core.bound import bound, env_value, fitness, fitness_ceilin
 from evo_iupg.common.core.dominance import RULES, STRICT, dominates
 from evo_iupg.common.core.errors import BadInput
 from evo_iupg.common.core.evaluator import evaluate
-from evo_iupg.common.core.jobs import Job, Stopping
+from evo_iupg.common.core.jobs import Stopping
 from evo_iupg.common.core.ordering import ORDER_NAMES
 from evo_iupg.common.core.task_check import check_task
 from evo_iupg.master.run import resolve_spec, run_serial
@@ -26,24 +26,9 @@ from harness import in_processes
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic import SyntheticTask, TraceTask
+from test_guard import HMAX, STEPS, job, traces  # the guard tests' mixed-magnitude traces
 
-HMAX = [1e9, 1e-3]
-CAPS = [1e9 - 5e3, 5e-4]
-STEPS = 5
-
-
-def step_values() -> st.SearchStrategy:
-    big = st.floats(0.0, 1.0).map(lambda x: 1e9 - x * 1e4)
-    small = st.floats(-1.0, 1.0).map(lambda x: x * 1e-3)
-    return st.tuples(big, small).map(list)
-
-
-traces = st.lists(st.lists(step_values(), min_size=STEPS, max_size=STEPS), min_size=1, max_size=4)
-
-
-def job(task: TraceTask, bar: np.ndarray, rule: str = STRICT) -> Job:
-    envs = task.environments
-    return Job(1, 7, None, 0, 0, tuple(reversed(envs)), envs, bar=bar, rule=rule)
+CAPS = [1e9 - 5e3, 5e-4]  # inside the range the steps reach: hit by some environments only
 
 
 def capped_fitness(task: TraceTask) -> np.ndarray:
