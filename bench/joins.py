@@ -75,7 +75,9 @@ def main() -> None:
         def sample() -> None:
             t0 = time.perf_counter()
             while not stop.wait(0.2):
-                samples.append((len(master.workers_seen), rss_kb(), time.perf_counter() - t0))
+                samples.append(
+                    (len(master.dispatcher.roster.seen), rss_kb(), time.perf_counter() - t0)
+                )
 
         sampler = threading.Thread(target=sample, daemon=True)
         env = {**os.environ, "PYTHONPATH": str(BENCH)}
@@ -88,7 +90,9 @@ def main() -> None:
             stop.set()
             master.close()
             client.wait(timeout=60)
-    print(f"{summary['evaluations']} evaluations, {len(master.workers_seen)} workers seen")
+    print(
+        f"{summary['evaluations']} evaluations, {len(master.dispatcher.roster.seen)} workers seen"
+    )
     print("| workers joined | master VmRSS (MB) | change since 50 joins (kB) | t (s) |")
     print("|---|---|---|---|")
     base = next((kb for seen, kb, _ in samples if seen >= min(50, a.joins)), samples[0][1])

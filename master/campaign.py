@@ -56,7 +56,7 @@ from evo_iupg.common.core.errors import BadInput, RunFailed, debugging, one_line
 from evo_iupg.common.core.jobs import STOPPING_NAMES
 from evo_iupg.common.transport.membership import Members
 from evo_iupg.common.transport.session import CampaignKeys, open_session, session_config
-from evo_iupg.common.transport.wire import CampaignState, campaign_state_to_wire, encode
+from evo_iupg.common.transport.wire import CampaignState, pack
 from evo_iupg.master.analysis.costs import write_cost_table
 from evo_iupg.master.analysis.formatting import counted
 from evo_iupg.master.embedded import child_command, free_loopback_port, stop_workers
@@ -527,7 +527,7 @@ class ServiceRunner:
     def set_current(self, run_id: str | None, position: int = 0, finished: bool = False) -> None:
         state = CampaignState(run_id, finished, self.incarnation, position, self.total)
         # one immutable bytes object, swapped whole: the callback thread reads it as is
-        self._answer = encode("current", self.keys.campaign_id, campaign_state_to_wire(state))
+        self._answer = pack(state, self.keys.campaign_id)
 
     def _on_current(self, query: Any) -> None:
         with query:

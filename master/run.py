@@ -7,7 +7,6 @@ import signal
 import threading
 import time
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ from evo_iupg.common.core.evaluator import evaluate
 from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.core.rng import master_rng
 from evo_iupg.common.core.signals import stop_signals
+from evo_iupg.common.core.spec import RunSpec
 from evo_iupg.common.core.task import CrowdingTask, Task, load_task_class
 from evo_iupg.common.transport.wire import GENOME_ENCODING_ADVICE, genome_as_sent
 from evo_iupg.master.crowding import DeterministicCrowding
@@ -25,28 +25,6 @@ from evo_iupg.master.pareto_ga import ParetoShapingGA
 from evo_iupg.master.progress import Progress
 from evo_iupg.master.rundir import RunDir, json_default, path_safe, read_checkpoint
 from evo_iupg.master.search import Budget, Search
-
-
-@dataclass
-class RunSpec:
-    """Everything that defines a run, resolved and validated."""
-
-    task_name: str
-    preset: str
-    stopping: Stopping
-    config: dict[str, Any]
-
-    @property
-    def seed(self) -> int:
-        return int(self.config["seed"])
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "task": self.task_name,
-            "preset": self.preset,
-            "stopping": self.stopping.name,
-            "config": self.config,
-        }
 
 
 def resolve_spec(

@@ -49,7 +49,10 @@ def test_a_run_with_local_workers_extends_and_keeps_its_history(tmp_path):
               "--set", "budget.evaluations=70", timeout=240)  # fmt: skip
     assert res.returncode == 0, res.stderr
     after = summary(run)
-    assert after["evaluations"] == 70
+    # it went on to the new budget, or to success before it (a distributed run's path varies)
+    assert (after["stop_reason"], after["evaluations"]) == ("budget.evaluations", 70) or (
+        after["stop_reason"] == "success" and 40 < after["evaluations"] <= 70
+    ), after["stop_reason"]
     for count, digest in before["front_history_sha256_at"].items():
         assert after["front_history_sha256_at"][count] == digest
 

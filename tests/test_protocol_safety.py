@@ -12,8 +12,9 @@ from evo_iupg.common.core.jobs import Job, Stopping
 from evo_iupg.common.transport.session import Keys, open_session, session_config
 from evo_iupg.common.transport.wire import encode, results_to_wire
 from evo_iupg.master.embedded import free_loopback_port
+from evo_iupg.master.leases import Lease
 from evo_iupg.master.run import build, resolve_spec
-from evo_iupg.master.service import InFlight, MasterService
+from evo_iupg.master.service import MasterService
 from evo_iupg.worker.service import Worker
 from synthetic import SyntheticTask
 
@@ -102,11 +103,13 @@ def test_a_late_earlier_attempt_leaves_the_current_lease_alone(tmp_path):
     master, _ = make_master(tmp_path, "late")
     try:
         job = master.search.ask()
-        job.issuer = master.issuer
-        master.in_flight[job.job_id] = InFlight(job, "B", time.perf_counter() + 5)
+        job.issuer = master.dispatcher.issuer
+        master.dispatcher.leases.out[job.job_id] = Lease(job, "B", time.perf_counter() + 5)
         job.attempt = 1  # as if requeued once and now held by worker B
-        master._on_results(fake_result(master, job, 0, master.issuer))  # A's late result
-        assert job.job_id in master.in_flight  # B's lease still guards the job
+        master.dispatcher.on_results(
+            fake_result(master, job, 0, master.dispatcher.issuer)
+        )  # A's late result
+        assert job.job_id in master.dispatcher.leases  # B's lease still guards the job
     finally:
         master.close()
 
@@ -115,12 +118,16 @@ def test_results_of_a_dead_predecessor_are_dropped(tmp_path):
     master, _ = make_master(tmp_path, "pred")
     try:
         job = master.search.ask()
-        job.issuer = master.issuer
-        master.in_flight[job.job_id] = InFlight(job, "B", time.perf_counter() + 5)
-        master._on_results(fake_result(master, job, job.attempt, "someone-else"))
-        assert job.job_id in master.in_flight and master.search.counters.evaluations == 0
-        master._on_results(fake_result(master, job, job.attempt, master.issuer))
-        assert job.job_id not in master.in_flight and master.search.counters.evaluations == 1
+        job.issuer = master.dispatcher.issuer
+        master.dispatcher.leases.out[job.job_id] = Lease(job, "B", time.perf_counter() + 5)
+        master.dispatcher.on_results(fake_result(master, job, job.attempt, "someone-else"))
+        assert job.job_id in master.dispatcher.leases and master.search.counters.evaluations == 0
+        master.dispatcher.on_results(
+            fake_result(master, job, job.attempt, master.dispatcher.issuer)
+        )
+        assert (
+            job.job_id not in master.dispatcher.leases and master.search.counters.evaluations == 1
+        )
     finally:
         master.close()
 
@@ -131,10 +138,12 @@ def test_a_heartbeat_extends_every_lease_of_its_worker(tmp_path):
         jobs = [master.search.ask() for _ in range(2)]
         soon = time.perf_counter() + 0.01
         for job in jobs:
-            master.in_flight[job.job_id] = InFlight(job, "W", soon)  # running and prefetched
+            master.dispatcher.leases.out[job.job_id] = Lease(
+                job, "W", soon
+            )  # running and prefetched
         beat = {"worker": "W", "job_id": jobs[0].job_id, "attempt": 0}
-        master._on_heartbeat(encode("heartbeat", master.keys.run_id, beat))
-        assert all(e.deadline > soon + 1 for e in master.in_flight.values())
+        master.dispatcher.on_heartbeat(encode("heartbeat", master.keys.run_id, beat))
+        assert all(e.deadline > soon + 1 for e in master.dispatcher.leases.out.values())
     finally:
         master.close()
 
@@ -180,12 +189,14 @@ def test_what_a_master_remembers_sending_a_worker_forgets_jobs_no_longer_out(tmp
     master, _ = make_master(tmp_path, "sent")
     try:
         first = [master.search.ask() for _ in range(3)]
-        master._send_out(first, "W", time.perf_counter() - 1.0)  # leases already over
-        master._expire_leases(time.perf_counter())
-        assert not master.in_flight and master.counters.lease_expired == 3
+        master.dispatcher.leases.send(
+            first, "W", time.perf_counter() - 6.0
+        )  # leases (5 s) already over
+        master.dispatcher.expire_leases(time.perf_counter())
+        assert not master.dispatcher.leases and master.dispatcher.counters.lease_expired == 3
         again = [master.search.ask() for _ in range(2)]  # the requeued jobs, new attempts
-        master._send_out(again, "W", time.perf_counter() + 60)
-        assert list(master.sent_to["W"]) == [(j.job_id, j.attempt) for j in again]
+        master.dispatcher.leases.send(again, "W", time.perf_counter())
+        assert list(master.dispatcher.leases.sent_to["W"]) == [(j.job_id, j.attempt) for j in again]
     finally:
         master.close()
 

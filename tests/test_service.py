@@ -8,21 +8,22 @@ import threading
 import time
 
 import msgpack
+import numpy as np
 import pytest
 import zenoh
 from evo_iupg.common.core.errors import BadInput
-from evo_iupg.common.core.jobs import Result
+from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.transport import session
 from evo_iupg.common.transport.membership import Members
-from evo_iupg.common.transport.session import Keys, open_session, session_config
+from evo_iupg.common.transport.session import CampaignKeys, Keys, open_session, session_config
 from evo_iupg.common.transport.wire import SCHEMA_VERSION, decode, encode, results_to_wire
-from evo_iupg.master import service
+from evo_iupg.master import dispatcher, roster, service
 from evo_iupg.master.embedded import free_loopback_port
 from evo_iupg.master.run import resolve_spec
 from evo_iupg.master.rundir import read_events
 from evo_iupg.master.service import MasterService
 from evo_iupg.worker import service as worker_service
-from evo_iupg.worker.service import MAX_BATCH, Worker
+from evo_iupg.worker.service import MAX_BATCH, REPLY_KINDS, CampaignFollower, Worker
 from harness import drive, refused_a_link
 
 TASK = "synthetic:SyntheticTask"
@@ -160,29 +161,32 @@ def test_a_worker_that_cannot_run_the_task_fails_the_run_only_while_no_able_one_
     )  # fmt: skip
     body = {"worker": "x", "job_id": None, "attempt": None, "genome_id": None, "error": "no gym"}
     cannot = encode("failure", "un", body)
-    grace, lately = service.UNABLE_GRACE_S, service.UNABLE_LATELY_S
+    grace, lately = roster.UNABLE_GRACE_S, roster.UNABLE_LATELY_S
     try:
         t0 = time.perf_counter()
         master._handle("joined", "x")
         master._handle("failure", cannot)
-        master._check_workers_can_run(t0)
+        master.dispatcher.check_workers_can_run(t0)
         master._handle("joined", "able")  # a fresh start: the able worker joins a bit later
-        master._check_workers_can_run(t0 + grace + 1)
-        assert master.failure is None
+        master.dispatcher.check_workers_can_run(t0 + grace + 1)
+        assert master.dispatcher.failure is None
         # long after the report, every worker away for a moment (a restart, a blip)
         master._handle("gone", "x")
         master._handle("gone", "able")
         for dt in (0.0, grace + 1):
-            master._check_workers_can_run(t0 + lately + 1 + dt)
-        assert master.failure is None
+            master.dispatcher.check_workers_can_run(t0 + lately + 1 + dt)
+        assert master.dispatcher.failure is None
         master._handle("joined", "x")  # restarted under its id, perhaps mended: asked again
-        assert "x" not in master.unable
+        assert "x" not in master.dispatcher.roster.unable
         master._handle("failure", cannot)  # still unable, and nobody else there
         now = time.perf_counter()
-        master._check_workers_can_run(now)
-        assert master.failure is None  # not yet: an able worker may be joining
-        master._check_workers_can_run(now + grace)
-        assert master.failure == "no worker can run task synthetic:SyntheticTask (x: no gym)"
+        master.dispatcher.check_workers_can_run(now)
+        assert master.dispatcher.failure is None  # not yet: an able worker may be joining
+        master.dispatcher.check_workers_can_run(now + grace)
+        assert (
+            master.dispatcher.failure
+            == "no worker can run task synthetic:SyntheticTask (x: no gym)"
+        )
     finally:
         master.close()
 
@@ -234,7 +238,10 @@ def test_a_resumed_master_goes_on_counting_the_runs_workers_and_failures(tmp_pat
         assert resumed.summary()["workers_seen"] == 3
         # a third failure of genome 7 ends the run, as it would have without the restart
         resumed._handle("failure", encode("failure", "again", body))
-        assert resumed.failure is not None and "genome 7 failed 3 times" in resumed.failure
+        assert (
+            resumed.dispatcher.failure is not None
+            and "genome 7 failed 3 times" in resumed.dispatcher.failure
+        )
     finally:
         resumed.close()
 
@@ -277,7 +284,7 @@ def test_a_worker_with_a_wrong_password_receives_no_job(tmp_path):
 def test_more_workers_than_the_population_keeps_busy_finish_the_run_and_it_is_said(
     tmp_path, monkeypatch
 ):
-    monkeypatch.setattr(service, "CAPACITY_S", 0.1)  # the run is short
+    monkeypatch.setattr(dispatcher, "CAPACITY_S", 0.1)  # the run is short
     sets = {"budget.evaluations": "400", "threshold": "0.99", "population": "6"}
     summary, _ = serve(tmp_path, sets, n_workers=12)
     assert summary["evaluations"] == 400  # no deadlock, nothing lost
@@ -550,3 +557,105 @@ def test_a_twin_refused_mid_run_costs_the_worker_holding_the_id_nothing(tmp_path
     assert len(refused) == 1 and "worker id 'w0' is in use" in refused[0]
     assert summary["evaluations"] == 200 and summary["workers_seen"] == 3
     assert summary["workers_lost"] == 0 and summary["requeued_jobs"] == 0
+
+
+def _until(predicate, timeout_s=10.0, tick=None):
+    """Wait (calling ``tick`` meanwhile) until ``predicate()``; its last value."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        if tick is not None:
+            tick()
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_a_malformed_message_of_each_kind_the_master_reads_is_one_counted_drop(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    spec = resolve_spec(TASK, "tiny", "both", None, {}, seed=3)
+    keys = Keys("drops")
+    master = MasterService(
+        spec, tmp_path / "run", keys, session_config("peer", [endpoint], []), show_progress=False
+    )
+    rogue = open_session(session_config("client", [], [endpoint]))
+    try:
+        time.sleep(0.3)
+        put = {"congestion_control": zenoh.CongestionControl.BLOCK}
+        rogue.put(keys.result, encode("results", "drops", {"results": "none"}), **put)
+        rogue.put(keys.heartbeat, encode("heartbeat", "drops", {"worker": "w", "job_id": 1}), **put)
+        asks = [
+            (keys.next, encode("hello", "drops", {"worker": "w", "want": 2.5})),
+            (keys.failure, encode("failure", "drops", {"worker": "w", "error": "e"})),
+            (keys.failure, encode("leaving", "drops", {"worker": None})),
+        ]
+        for key, data in asks:
+            rogue.get(key, payload=data, timeout=2.0)  # the replies are not waited for
+        want = {"result": 1, "heartbeat": 1, "hello": 1, "failure": 2}
+        assert _until(
+            lambda: master.dispatcher.counters.drop_reasons == want, tick=lambda: master._step(0.01)
+        )
+        for _ in range(20):  # nothing more comes of them
+            master._step(0.01)
+        assert (
+            master.dispatcher.counters.drop_reasons == want
+            and master.dispatcher.counters.dropped_messages == 5
+        )
+        assert (
+            not master.dispatcher.parked
+            and not master.dispatcher.roster.leaving
+            and not master.dispatcher.roster.unable
+        )
+    finally:
+        rogue.close()
+        master.close()
+
+
+def test_a_malformed_message_of_each_kind_a_worker_reads_is_one_counted_drop():
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    keys, campaign = Keys("wdrops"), CampaignKeys("cdrops")
+    site = open_session(session_config("peer", [endpoint], []))
+    replies = {
+        keys.config: [encode("config", "wdrops", {"task": TASK, "stopping": "both"})],
+        # what a job request is answered with, one bad body of each kind in turn
+        keys.next: [
+            encode("jobs", "wdrops", {"jobs": {"job_id": 1}}),
+            encode("idle", "wdrops", ["idle"]),
+            encode("done", "wdrops", {"stop_reason": 7}),
+        ],
+        keys.failure: [encode("ack", "wdrops", None)],
+        campaign.current: [encode("current", "cdrops", {"run_id": "a/b", "finished": False})],
+    }
+
+    def answer(key):
+        def reply(query):
+            with query:
+                query.reply(query.key_expr, replies[key].pop(0))
+
+        return reply
+
+    queryables = [site.declare_queryable(key, answer(key)) for key in replies]
+    front = site.declare_publisher(keys.front, congestion_control=zenoh.CongestionControl.BLOCK)
+    worker = Worker(keys, session_config("client", [], [endpoint]), "w", get_timeout_s=2.0)
+    follower = CampaignFollower(
+        campaign, session_config("client", [], [endpoint]), "f", get_timeout_s=2.0
+    )
+    try:
+        time.sleep(0.3)
+        drops = worker.stats
+        assert not worker._ensure_task() and drops.dropped_messages == 1  # config
+        for seen in (2, 3, 4):  # jobs, idle, done
+            reply = worker._receive(worker._request(keys.next, worker._hello(0)), *REPLY_KINDS)
+            assert reply is None and drops.dropped_messages == seen
+        worker._report_failure(None, "cannot")  # ack
+        assert drops.dropped_messages == 5
+        poll = worker._bar_source(Job(1, 1, None, 0, 0, (0,), (0,)))
+        bad_front = {"epoch": 0, "base": 0, "version": 9, "matrix": np.ones(2)}  # not a matrix
+        front.put(encode("front", "wdrops", bad_front))
+        assert _until(lambda: poll() is None and drops.dropped_messages == 6)
+        assert follower.current() is None and follower.stats.dropped_messages == 1  # current
+        assert not any(replies.values())  # every bad message was read once, and only once
+    finally:
+        follower.close()
+        worker.close()
+        for queryable in queryables:
+            queryable.undeclare()
+        site.close()

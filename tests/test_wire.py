@@ -5,17 +5,34 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 import pytest
-from evo_iupg.common.core.jobs import Job, Result, StopRecord
+from evo_iupg.common.core.jobs import Job, Result, Stopping, StopRecord
+from evo_iupg.common.core.spec import RunSpec
 from evo_iupg.common.transport.wire import (
+    KINDS,
     SCHEMA_VERSION,
+    Ack,
+    CampaignState,
+    Config,
+    Done,
+    Failure,
+    Front,
+    Heartbeat,
+    Hello,
+    Idle,
+    Jobs,
+    Leaving,
+    Results,
     WireError,
+    campaign_state_to_wire,
     decode,
     encode,
     job_from_wire,
     job_to_wire,
+    pack,
     result_from_wire,
     results_from_wire,
     results_to_wire,
+    unpack,
 )
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -104,3 +121,103 @@ def test_a_well_formed_envelope_with_a_bad_body_is_rejected():
         job_from_wire(body, np.asarray)
     with pytest.raises(WireError, match="malformed result"):
         result_from_wire({"job_id": 1})
+
+
+# ------------------------------------------------------------- typed messages, kind by kind
+SPEC = RunSpec("synthetic:SyntheticTask", "tiny", Stopping.parse("both"), {"seed": 3})
+STATE = CampaignState("c-1", False, "abc", 1, 2)
+#: one message of every kind, and the map that was its body before the kinds were typed: the
+#: bytes must not change, or the schema version would have to
+LEGACY = [
+    (Hello("w", 3), {"worker": "w", "want": 3}),
+    (Hello("w"), {"worker": "w"}),
+    (Idle(), {}),
+    (Done("budget"), {"stop_reason": "budget"}),
+    (Ack(), {}),
+    (Heartbeat("w", 4, 1), {"worker": "w", "job_id": 4, "attempt": 1}),
+    (
+        Front(1, 2, 3, np.eye(2), "me"),
+        {"epoch": 1, "base": 2, "version": 3, "matrix": np.eye(2), "issuer": "me"},
+    ),
+    (
+        Failure("w", 4, 1, 9, "boom"),
+        {"worker": "w", "job_id": 4, "attempt": 1, "genome_id": 9, "error": "boom"},
+    ),
+    (
+        Failure.of("w", None, "no extra"),
+        {"worker": "w", "job_id": None, "attempt": None, "genome_id": None, "error": "no extra"},
+    ),
+    (Leaving("w"), {"worker": "w"}),
+    (Jobs(({"job_id": 1},)), {"jobs": [{"job_id": 1}]}),
+    (Results(({"job_id": 1},)), {"results": [{"job_id": 1}]}),
+    (Config(SPEC), SPEC.to_json()),
+    (STATE, campaign_state_to_wire(STATE)),
+]
+#: per kind, bodies its decoder refuses: a missing field, a field of the wrong type (a float,
+#: an infinity or a bool where an integer belongs), a body that is not a map
+MALFORMED_BODIES = {
+    Hello: [{}, {"worker": 5}, {"worker": "w", "want": "many"}, {"worker": "w", "want": 2.0}],
+    Idle: [[1], "idle"],
+    Done: [{}, {"stop_reason": 5}],
+    Ack: [None],
+    Heartbeat: [
+        {"worker": "w", "job_id": float("inf"), "attempt": 0},
+        {"worker": "w", "job_id": 1},
+        {"worker": "w", "job_id": True, "attempt": 0},
+    ],
+    Front: [
+        {"epoch": 1, "base": 2, "version": 3},
+        {"epoch": 1, "base": 2, "version": 3, "matrix": [[1.0]]},  # a list, not an array
+        {"epoch": 1, "base": 2, "version": 3, "matrix": np.ones(3)},  # not a matrix
+        {"epoch": 1, "base": 2, "version": 3.5, "matrix": np.ones((1, 2))},
+    ],
+    Failure: [
+        {"worker": "w", "error": "e"},
+        {"worker": "w", "job_id": "4", "attempt": 1, "genome_id": 9, "error": "e"},
+        {"worker": "w", "job_id": 4, "attempt": 1, "genome_id": 9, "error": None},
+    ],
+    Leaving: [{}, {"worker": ["w"]}],
+    Jobs: [{}, {"jobs": {"job_id": 1}}],
+    Results: [{}, {"results": "none"}],
+    Config: [
+        {},
+        {**SPEC.to_json(), "stopping": "sometimes"},
+        {**SPEC.to_json(), "config": {"seed": "3"}},
+        {**SPEC.to_json(), "task": 7},
+    ],
+    CampaignState: [{}, {**campaign_state_to_wire(STATE), "finished": "no"}],
+}
+
+
+@pytest.mark.parametrize(("message", "legacy"), LEGACY, ids=lambda m: type(m).__name__)
+def test_every_kind_round_trips_in_the_bytes_it_had(message, legacy):
+    data = pack(message, "r")
+    assert data == encode(message.KIND, "r", legacy)
+    back = unpack(data, "r", type(message))
+    assert type(back) is type(message) and back.to_body().keys() == message.to_body().keys()
+    if not isinstance(message, Front):  # an array has no plain ==
+        assert back == message
+    else:
+        assert np.array_equal(back.matrix, message.matrix) and back.matrix.dtype == np.float64
+
+
+def test_every_kind_has_a_malformed_case_and_one_typed_definition():
+    assert set(MALFORMED_BODIES) == {type(m) for m, _ in LEGACY}
+    assert {cls.KIND for cls in MALFORMED_BODIES} == KINDS
+
+
+@pytest.mark.parametrize(
+    ("cls", "body"),
+    [(cls, body) for cls, bodies in MALFORMED_BODIES.items() for body in bodies],
+    ids=lambda x: x.__name__ if isinstance(x, type) else "",
+)
+def test_a_malformed_body_of_any_kind_is_one_wire_error(cls, body):
+    with pytest.raises(WireError, match=r"^malformed "):
+        unpack(encode(cls.KIND, "r", body), "r", cls)
+
+
+def test_unpack_takes_only_the_kinds_it_is_given():
+    data = pack(Leaving("w"), "r")
+    assert unpack(data, "r", Failure, Leaving) == Leaving("w")
+    with pytest.raises(WireError, match="unexpected message kind 'leaving'"):
+        unpack(data, "r", Failure)

@@ -35,7 +35,7 @@ import numpy as np
 import zenoh
 from evo_iupg.common.core.errors import BadInput, one_line
 from evo_iupg.common.core.evaluator import StepHook, evaluate
-from evo_iupg.common.core.jobs import Job, Result, Stopping
+from evo_iupg.common.core.jobs import Job, Result
 from evo_iupg.common.core.task import Task, load_task_class
 from evo_iupg.common.transport.membership import claim_worker_id, new_claim
 from evo_iupg.common.transport.session import (
@@ -47,14 +47,22 @@ from evo_iupg.common.transport.session import (
     open_session,
 )
 from evo_iupg.common.transport.wire import (
-    MALFORMED,
+    Ack,
     CampaignState,
+    Config,
+    Done,
+    Failure,
+    Front,
+    Heartbeat,
+    Hello,
+    Idle,
+    Jobs,
+    Leaving,
+    M,
+    Results,
     WireError,
-    campaign_state_from_wire,
-    decode,
-    encode,
-    job_from_wire,
-    results_to_wire,
+    pack,
+    unpack,
 )
 
 log = logging.getLogger("evo.worker")
@@ -63,7 +71,7 @@ log = logging.getLogger("evo.worker")
 joined_log = logging.getLogger("evo.worker.joined")
 joined_log.setLevel(logging.INFO)
 
-REPLY_KINDS = frozenset({"jobs", "idle", "done"})
+REPLY_KINDS = (Jobs, Idle, Done)  # what a job request is answered with
 # A worker asks for as many jobs as it evaluates in about BATCH_S (its running mean), at most
 # MAX_BATCH: cheap jobs then cost the master one request per batch, while jobs that take
 # longer than BATCH_S (every robot job) still go one at a time, so the load stays balanced.
@@ -191,7 +199,6 @@ class Worker:
             raise
         self._token = token
         self._task: Task | None = None
-        self._spec: dict[str, Any] | None = None
         self._unsent: list[Result] = []  # results finished, not yet sent
 
     @property
@@ -234,37 +241,32 @@ class Worker:
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
 
-    def _receive(self, replies: Any, kinds: frozenset[str]) -> tuple[str, Any] | None:
+    def _receive(self, replies: Any, *expect: type[M]) -> M | None:
         """The first acceptable reply; None when nobody answered in time."""
         for reply in replies:
             if reply.ok is None:
                 continue
             try:
-                return decode(reply.ok.payload.to_bytes(), self.keys.run_id, kinds)
+                return unpack(reply.ok.payload.to_bytes(), self.keys.run_id, *expect)
             except WireError as err:
                 self._drop("reply", err)
         return None
 
-    def _ask(self, key: str, kinds: frozenset[str], payload: bytes) -> tuple[str, Any] | None:
-        return self._receive(self._request(key, payload), kinds)
+    def _ask(self, key: str, payload: bytes, *expect: type[M]) -> M | None:
+        return self._receive(self._request(key, payload), *expect)
 
     def _ensure_task(self) -> bool:
         if self._task is not None:
             return True
-        hello = encode("hello", self.keys.run_id, {"worker": self.worker_id})
-        answer = self._ask(self.keys.config, frozenset({"config"}), hello)
+        hello = pack(Hello(self.worker_id), self.keys.run_id)
+        answer = self._ask(self.keys.config, hello, Config)
         if answer is None:
             return False
-        spec = answer[1]
+        spec = answer.spec
+        self._stopping, self._seed = spec.stopping, spec.seed
+        task_name = spec.task_name
         try:
-            self._stopping = Stopping.parse(spec["stopping"])
-            self._seed = int(spec["config"]["seed"])
-            task_name, config = str(spec["task"]), spec["config"]
-        except (BadInput, *MALFORMED) as err:
-            self._drop("config", err)
-            return False
-        try:
-            self._task = load_task_class(task_name)(config)
+            self._task = load_task_class(task_name)(spec.config)
         except Exception as exc:  # this worker cannot run this task: say so and stop
             # (a missing extra is BadInput; a simulator or an environment that cannot start
             # here raises its own errors, which the master must hear of as well)
@@ -272,13 +274,12 @@ class Worker:
             self._report_failure(None, error)
             why = f"worker {self.worker_id} cannot run task {task_name}: {error}"
             raise BadInput(why) from None
-        self._spec = spec
         joined_log.info(
             "worker %s joined run %s (task %s, stopping %s)",
             self.worker_id,
             self.keys.run_id,
-            spec["task"],
-            spec["stopping"],
+            task_name,
+            spec.stopping.name,
         )
         return True
 
@@ -302,9 +303,9 @@ class Worker:
             return
         if self._unsent:  # finished before the stop: the master need not give them out again
             self._send_unsent()
-        payload = encode("leaving", self.keys.run_id, {"worker": self.worker_id})
+        payload = pack(Leaving(self.worker_id), self.keys.run_id)
         replies = self.session.get(self.keys.failure, payload=payload, timeout=LEAVING_WAIT_S)
-        if self._receive(replies, frozenset({"ack"})) is None:
+        if self._receive(replies, Ack) is None:
             log.warning("the master did not hear that this worker is leaving")
 
     def _work(self, max_jobs: int, leave: Callable[[], bool] | None) -> int:
@@ -338,11 +339,11 @@ class Worker:
             else:
                 pending = self._request(self.keys.next, self._hello(max_jobs))
             prefetched = None
-            answer = self._receive(pending, REPLY_KINDS)
+            answer = self._receive(pending, *REPLY_KINDS)
             if answer is None and leave is not None and leave():
                 self.ended = "left"
                 return self.stats.jobs
-            if answer is None or answer[0] == "idle":
+            if answer is None or isinstance(answer, Idle):
                 if self.max_idle_s and time.perf_counter() - idle_since > self.max_idle_s:
                     self.ended = "idle"
                     return self.stats.jobs
@@ -359,11 +360,10 @@ class Worker:
                 continue
             backoff = 0.05
             silent = Patience()
-            kind, body = answer
-            if kind == "done":
+            if isinstance(answer, Done):
                 self.ended = "done"
                 return self.stats.jobs
-            jobs = self._jobs_of(body)
+            jobs = self._jobs_of(answer)
             self.stats.job_batches += bool(jobs)
             waited = time.perf_counter() - ready
             last = bool(max_jobs) and self.stats.jobs + len(jobs) >= max_jobs
@@ -399,36 +399,20 @@ class Worker:
         return want
 
     def _hello(self, max_jobs: int, held: int = 0) -> bytes:
-        body = {"worker": self.worker_id, "want": self._want(max_jobs, held)}
-        return encode("hello", self.keys.run_id, body)
+        return pack(Hello(self.worker_id, self._want(max_jobs, held)), self.keys.run_id)
 
-    def _jobs_of(self, body: Any) -> list[Job]:
+    def _jobs_of(self, message: Jobs) -> list[Job]:
         """The jobs of a reply; a malformed one is dropped and counted (its lease requeues it)."""
         assert self._task is not None
-        jobs = []
-        try:
-            items = list(body["jobs"])
-        except MALFORMED as err:
-            self._drop("jobs", WireError(f"no job list: {err}"))
-            return jobs
-        for item in items:
-            try:
-                jobs.append(job_from_wire(item, self._task.decode_genome))
-            except WireError as err:
-                self._drop("job", err)
+        jobs, errors = message.read(self._task.decode_genome)
+        for err in errors:
+            self._drop("job", err)
         return jobs
 
     def _report_failure(self, job: Job | None, error: str) -> None:
         """Tell the master, and wait for its ack (or the timeout) so the report is delivered."""
-        body = {
-            "worker": self.worker_id,
-            "job_id": None if job is None else job.job_id,
-            "attempt": None if job is None else job.attempt,
-            "genome_id": None if job is None else job.genome_id,
-            "error": error,
-        }
-        payload = encode("failure", self.keys.run_id, body)
-        if self._ask(self.keys.failure, frozenset({"ack"}), payload) is None:
+        payload = pack(Failure.of(self.worker_id, job, error), self.keys.run_id)
+        if self._ask(self.keys.failure, payload, Ack) is None:
             log.warning("the master did not acknowledge the failure report")
 
     def _send_unsent(self) -> None:
@@ -436,7 +420,7 @@ class Worker:
         self._send(results)
 
     def _send(self, results: list[Result]) -> None:
-        payload = encode("results", self.keys.run_id, results_to_wire(results))
+        payload = pack(Results.of(results), self.keys.run_id)
         self.session.put(
             self.keys.result, payload, congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -480,14 +464,14 @@ class Worker:
         is alive and busy (it extends the leases of all of this worker's jobs)."""
         next_beat = time.monotonic() + self.heartbeat_s
         session, key, every = self.session, self.keys.heartbeat, self.heartbeat_s
-        body = {"worker": self.worker_id, "job_id": job.job_id, "attempt": job.attempt}
+        beat = Heartbeat(self.worker_id, job.job_id, job.attempt)
 
         def tick(_env: int, _h: Sequence[float]) -> None:
             nonlocal next_beat
             now = time.monotonic()
             if now >= next_beat:
                 # encoded only when due: most cheap jobs end before their first beat
-                session.put(key, encode("heartbeat", self.keys.run_id, body))
+                session.put(key, pack(beat, self.keys.run_id))
                 next_beat = now + every
 
         return tick
@@ -504,19 +488,16 @@ class Worker:
             if sample is None:
                 return None
             try:
-                _, body = decode(sample.payload.to_bytes(), self.keys.run_id, {"front"})
-                epoch, base, version = int(body["epoch"]), int(body["base"]), int(body["version"])
-                matrix = np.asarray(body["matrix"], dtype=np.float64)
-                issuer = str(body.get("issuer", ""))
-            except (WireError, *MALFORMED) as err:
+                front = unpack(sample.payload.to_bytes(), self.keys.run_id, Front)
+            except WireError as err:
                 self._drop("front", err)
                 return None
-            if issuer != job.issuer or epoch != job.epoch or base != job.base or version <= seen:
-                # another master's (a dead predecessor's), another epoch's or base's, or an
-                # older front is never used
-                return None
-            seen = version
-            return matrix
+            if (front.issuer, front.epoch, front.base) != (job.issuer, job.epoch, job.base):
+                return None  # another master's (a dead predecessor's), epoch's or base's
+            if front.version <= seen:
+                return None  # an older front is never used
+            seen = front.version
+            return front.matrix
 
         return poll
 
@@ -577,7 +558,7 @@ class CampaignFollower:
         self.session = open_waiting(config, max_idle_s)
         self.stats = FollowStats(started=time.perf_counter())
         self.served: list[str] = []  # run ids, in the order this worker joined them
-        self._hello = encode("hello", keys.campaign_id, {"worker": self.worker_id})
+        self._hello = pack(Hello(self.worker_id), keys.campaign_id)
         # the run's Worker claims the id; this token only says the follower is there
         self._token = self.session.liveliness().declare_token(
             keys.worker(self.worker_id, new_claim())
@@ -601,8 +582,7 @@ class CampaignFollower:
             if reply.ok is None:
                 continue
             try:
-                _, body = decode(reply.ok.payload.to_bytes(), self.keys.campaign_id, {"current"})
-                state = campaign_state_from_wire(body)
+                state = unpack(reply.ok.payload.to_bytes(), self.keys.campaign_id, CampaignState)
             except WireError as err:
                 self.stats.dropped_messages += 1
                 log.warning("dropped campaign state: %s", err)

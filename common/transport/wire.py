@@ -13,17 +13,33 @@ or one per job when jobs take longer than a batch), ``heartbeat`` (a worker is s
 ``current`` (a campaign master's answer to a worker's ``hello`` on the campaign's ``current``
 key: the run being served, or that the campaign is finished; the envelope's ``run`` is then the
 campaign id). Adding a kind leaves every existing message as it was: the schema version stays.
+
+Each kind has one typed definition here (:class:`Hello`, :class:`Jobs`, :class:`Idle`,
+:class:`Done`, :class:`Results`, :class:`Heartbeat`, :class:`Front`, :class:`Config`,
+:class:`Failure`, :class:`Leaving`, :class:`Ack`, :class:`CampaignState`); peers build
+messages with :func:`pack` and read them with :func:`unpack`, the one validating decoder, so a
+malformed body of any kind is one :class:`WireError` (one counted drop), never a failure later.
+
+Why frozen dataclasses and not msgspec Structs: msgspec is not installed here and would be a
+new dependency for the offline image build (deploy/build-image.sh installs from a wheelhouse),
+while the envelope, the numpy arrays and the one-result-costs-only-itself rule of a batch need
+their own code either way; the field checks are a dozen lines (:func:`_checked`). A dataclass's
+body is the map of its fields in their order, a field left out while it holds its default, so
+every message's bytes are those the hand-built maps had: the schema version stays.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import types
+import typing
+from dataclasses import MISSING, dataclass, fields
+from typing import Any, ClassVar, Protocol, Self, TypeVar
 
 import msgpack
 import numpy as np
 from evo_iupg.common.core.dominance import check_rule
 from evo_iupg.common.core.jobs import Job, Result, StopRecord
+from evo_iupg.common.core.spec import RunSpec
 from evo_iupg.common.core.task import Task
 
 SCHEMA_VERSION = 6  # 3: jobs travel in batches ("jobs", a hello says how many it wants);
@@ -236,17 +252,22 @@ def results_from_wire(body: Any) -> tuple[list[Result], list[WireError]]:
     """The results of a ``results`` message, and what was wrong with each malformed one: a bad
     entry costs only itself, the others are used."""
     try:
-        items = list(body["results"])
+        message = Results.from_body(body)
     except MALFORMED as exc:
         return [], [WireError(f"malformed results ({type(exc).__name__}: {exc})")]
-    results: list[Result] = []
+    return message.read()
+
+
+def _read_each(entries: tuple[Any, ...], read: Any) -> tuple[list[Any], list[WireError]]:
+    """What ``read`` makes of each entry, and the WireError of each it refused."""
+    good: list[Any] = []
     errors: list[WireError] = []
-    for item in items:
+    for entry in entries:
         try:
-            results.append(result_from_wire(item))
+            good.append(read(entry))
         except WireError as err:
             errors.append(err)
-    return results, errors
+    return good, errors
 
 
 @dataclass(frozen=True)
@@ -255,11 +276,19 @@ class CampaignState:
     whether the campaign is finished, and the master's incarnation (a random id per process, so
     that a worker tells a run served again by a restarted master from one it saw end)."""
 
+    KIND: ClassVar[str] = "current"
     run_id: str | None
     finished: bool
     incarnation: str
     position: int = 0  # the run's number in the campaign (1-based; 0 between runs)
     total: int = 0
+
+    def to_body(self) -> dict[str, Any]:
+        return campaign_state_to_wire(self)
+
+    @classmethod
+    def from_body(cls, body: Any) -> CampaignState:
+        return campaign_state_from_wire(body)
 
 
 def campaign_state_to_wire(state: CampaignState) -> dict[str, Any]:
@@ -291,3 +320,233 @@ def campaign_state_from_wire(body: Any) -> CampaignState:
         )
     except MALFORMED as exc:
         raise WireError(f"malformed campaign state ({type(exc).__name__}: {exc})") from None
+
+
+# ---------------------------------------------------------------------- messages
+class Message(Protocol):
+    """A message of one kind: its body as sent, and back."""
+
+    KIND: ClassVar[str]
+
+    def to_body(self) -> Any: ...
+
+    @classmethod
+    def from_body(cls, body: Any) -> Self: ...
+
+
+M = TypeVar("M", bound=Message)
+
+
+def pack(message: Message, run_id: str) -> bytes:
+    """The bytes of ``message`` for run (or campaign) ``run_id``."""
+    return encode(message.KIND, run_id, message.to_body())
+
+
+def unpack(data: bytes, run_id: str, *expect: type[M]) -> M:
+    """The message ``data`` holds, of one of the kinds ``expect``; raises WireError naming what
+    is wrong (the envelope, the kind, or any field of the body)."""
+    by_kind = {cls.KIND: cls for cls in expect}
+    kind, body = decode(data, run_id, by_kind.keys())
+    try:
+        return by_kind[kind].from_body(body)
+    except WireError:
+        raise
+    except MALFORMED as exc:
+        raise WireError(f"malformed {kind} ({type(exc).__name__}: {exc})") from None
+
+
+def _allowed(hint: Any) -> tuple[Any, ...]:
+    return typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
+
+
+def _checked(name: str, value: Any, hint: Any) -> Any:
+    """``value`` if it is of the field's type: ints are ints (not bools, not floats: an
+    infinity or 2.5 where a job id belongs is refused here, not met later)."""
+    for allowed in _allowed(hint):
+        if allowed is type(None) and value is None:
+            return value
+        if allowed is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if allowed in (str, np.ndarray) and isinstance(value, allowed):
+            return value
+    raise TypeError(f"{name} {value!r:.60} is not {getattr(hint, '__name__', hint)}")
+
+
+class FieldsBody:
+    """A message whose body is the map of its dataclass fields, in their order; a field that
+    holds its default is left out (a reader takes the default for a missing one), so a body
+    is what it was when the field was added."""
+
+    KIND: ClassVar[str]
+
+    def to_body(self) -> dict[str, Any]:
+        body = {}
+        for f in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            if f.default is MISSING or value != f.default:
+                body[f.name] = value
+        return body
+
+    @classmethod
+    def from_body(cls, body: Any) -> Self:
+        if not isinstance(body, dict):
+            raise TypeError(f"a {cls.KIND} body is a map, not {type(body).__name__}")
+        hints = typing.get_type_hints(cls)
+        values = {}
+        for f in fields(cls):  # type: ignore[arg-type]
+            if f.name in body:
+                values[f.name] = _checked(f.name, body[f.name], hints[f.name])
+            elif f.default is MISSING:
+                raise KeyError(f.name)
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class Hello(FieldsBody):
+    """A worker's job request on ``next`` (``want``: how many jobs), or its greeting on
+    ``config`` and on a campaign's ``current`` (``want`` None: it asks for no jobs)."""
+
+    KIND: ClassVar[str] = "hello"
+    worker: str
+    want: int | None = None
+
+
+@dataclass(frozen=True)
+class Idle(FieldsBody):
+    """No job yet: ask again."""
+
+    KIND: ClassVar[str] = "idle"
+
+
+@dataclass(frozen=True)
+class Done(FieldsBody):
+    """The run is over."""
+
+    KIND: ClassVar[str] = "done"
+    stop_reason: str | None
+
+
+@dataclass(frozen=True)
+class Ack(FieldsBody):
+    """The master has the failure (or leaving) report."""
+
+    KIND: ClassVar[str] = "ack"
+
+
+@dataclass(frozen=True)
+class Heartbeat(FieldsBody):
+    """A worker is still on a job (it extends the leases of all of its jobs)."""
+
+    KIND: ClassVar[str] = "heartbeat"
+    worker: str
+    job_id: int
+    attempt: int
+
+
+@dataclass(frozen=True, eq=False)
+class Front(FieldsBody):
+    """The live bar set: an F x K matrix of float64, of one epoch, base and version, stamped
+    with the issuing master's id ("" from a master that stamped none)."""
+
+    KIND: ClassVar[str] = "front"
+    epoch: int
+    base: int
+    version: int
+    matrix: np.ndarray
+    issuer: str = ""
+
+    @classmethod
+    def from_body(cls, body: Any) -> Self:
+        front = super().from_body(body)
+        if front.matrix.ndim != 2:
+            raise ValueError(f"a front is a matrix, not of shape {front.matrix.shape}")
+        object.__setattr__(front, "matrix", front.matrix.astype(np.float64, copy=False))
+        return front
+
+
+@dataclass(frozen=True)
+class Failure(FieldsBody):
+    """A worker cannot build the run's task (no job), or a job raised on it."""
+
+    KIND: ClassVar[str] = "failure"
+    worker: str
+    job_id: int | None
+    attempt: int | None
+    genome_id: int | None
+    error: str
+
+    @classmethod
+    def of(cls, worker: str, job: Job | None, error: str) -> Failure:
+        if job is None:
+            return cls(worker, None, None, None, error)
+        return cls(worker, job.job_id, job.attempt, job.genome_id, error)
+
+
+@dataclass(frozen=True)
+class Leaving(FieldsBody):
+    """A worker was stopped (Ctrl-C, SIGTERM) and goes."""
+
+    KIND: ClassVar[str] = "leaving"
+    worker: str
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A list of entries under the key that names the kind; each entry is read on its own
+    (``read``): a bad one costs only itself, the others are used."""
+
+    KIND: ClassVar[str]
+    entries: tuple[Any, ...]
+
+    def to_body(self) -> dict[str, Any]:
+        return {self.KIND: list(self.entries)}
+
+    @classmethod
+    def from_body(cls, body: Any) -> Self:
+        items = body[cls.KIND]
+        if not isinstance(items, list):
+            raise TypeError(f"{cls.KIND} is a list, not {type(items).__name__}")
+        return cls(tuple(items))
+
+
+@dataclass(frozen=True)
+class Jobs(Batch):
+    """A batch of jobs."""
+
+    KIND: ClassVar[str] = "jobs"
+
+    @classmethod
+    def of(cls, jobs: list[Job], encode_genome: Any) -> Jobs:
+        return cls(tuple(job_to_wire(job, encode_genome(job.genome)) for job in jobs))
+
+    def read(self, decode_genome: Any) -> tuple[list[Job], list[WireError]]:
+        return _read_each(self.entries, lambda entry: job_from_wire(entry, decode_genome))
+
+
+@dataclass(frozen=True)
+class Results(Batch):
+    """A worker's finished jobs."""
+
+    KIND: ClassVar[str] = "results"
+
+    @classmethod
+    def of(cls, results: list[Result]) -> Results:
+        return cls(tuple(result_to_wire(r) for r in results))
+
+    def read(self) -> tuple[list[Result], list[WireError]]:
+        return _read_each(self.entries, result_from_wire)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The run's spec, for workers to build the task from."""
+
+    KIND: ClassVar[str] = "config"
+    spec: RunSpec
+
+    def to_body(self) -> dict[str, Any]:
+        return self.spec.to_json()
+
+    @classmethod
+    def from_body(cls, body: Any) -> Config:
+        return cls(RunSpec.from_json(body))
