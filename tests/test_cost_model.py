@@ -239,10 +239,10 @@ def tiny_pair(tmp_path_factory):
     return dirs
 
 
-def assert_rows_sum_to_totals(run_dir):
+def assert_rows_sum_to_totals(run_dir, epochs=4):
     t, s = read(run_dir / COST_FILE), read(run_dir / "summary.json")
     e = t["epochs"]
-    assert len(e["k"]) >= 4 and e["k"] == list(range(1, len(e["k"]) + 1))
+    assert len(e["k"]) >= epochs and e["k"] == list(range(1, len(e["k"]) + 1))
     assert sum(e["evaluations"]) == s["evaluations"]
     assert sum(e["steps_simulated"]) == s["steps_simulated"]
     reevals = sum(e["evaluations"]) - sum(e["genomes"])
@@ -294,7 +294,8 @@ def test_the_rows_of_a_distributed_run_sum_to_its_totals(tmp_path):
               "--set", "budget.evaluations=200", "--out", str(out))  # fmt: skip
     assert res.returncode == 0, res.stderr
     write_cost_table(out)
-    t, s, _ = assert_rows_sum_to_totals(out)
+    # how far a distributed run gets varies with the order results arrive in: two epochs at least
+    t, s, _ = assert_rows_sum_to_totals(out, epochs=2)
     run = run_rows("q", t)
     for v in VARIANTS:
         check = cost_check(run, v)
