@@ -10,7 +10,7 @@ Population slots hold members in one of these states:
 
 - ``pending``: a genome sent out for evaluation;
 - ``full``: evaluated on the whole current training set (front membership is decided by
-  :class:`~common.dominance.Front`);
+  :class:`~evo_iupg.common.core.dominance.Front`);
 - ``stopped``: its bound was dominated during evaluation; it keeps the bound as fitness;
 - ``stale``: evaluated in an earlier epoch (before the training set grew).
 

@@ -159,7 +159,7 @@ def misfit(job: Job, result: Result, objectives: int) -> str | None:
 
 
 class Search(ABC):
-    """The base of every search: ask, tell, requeue, done, best, status.
+    """The base of every search: ask, tell, requeue, done, best.
 
     A checkpoint pickles the whole search state (population, front, epoch, RNG, counters, job
     table) without the task, which holds simulator handles and is rebuilt from the config;

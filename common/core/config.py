@@ -2,7 +2,7 @@
 
 Resolution order (later wins): field defaults (the paper's values) < preset < config file <
 ``--set`` < explicit flags. Every key is validated; an unknown key or a value out of range is
-:class:`~common.errors.BadInput` naming the key.
+:class:`~evo_iupg.common.core.errors.BadInput` naming the key.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ class Task(ABC):
     #: True when an objective couples environments (see :meth:`episode_in`): jobs then carry
     #: the extras of known environments and results may correct their values.
     couples_environments: ClassVar[bool] = False
-    #: Task-specific config keys, on top of :data:`common.config.COMMON_FIELDS`.
+    #: Task-specific config keys, on top of :data:`evo_iupg.common.core.config.COMMON_FIELDS`.
     fields: ClassVar[dict[str, Field]] = {}
     #: Preset name -> key overrides. Must contain "paper", "small" and "tiny".
     presets: ClassVar[dict[str, dict[str, Any]]] = {"paper": {}, "small": {}, "tiny": {}}
