@@ -17,7 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from evo_iupg.common.core.dominance import RULES
 from evo_iupg.common.core.errors import BadInput
+from evo_iupg.common.core.ordering import ORDER_NAMES
 
 #: what each kind of value is, for the message that refuses one
 _EXPECTED: dict[type | str, str] = {
@@ -172,13 +174,13 @@ COMMON_FIELDS: dict[str, Field] = {
         "recency",
         help="order a candidate visits its environments: recency (newest first), insertion, "
         "parent (its parent's worst first) or population (the front's worst first)",
-        check=one_of("recency", "insertion", "parent", "population"),
+        check=one_of(*ORDER_NAMES),
     ),
     "dominance": Field(
         str,
         "strict",
         help="dominance rule of front, shaping and stopping: strict (the paper's) or pareto",
-        check=one_of("strict", "pareto"),
+        check=one_of(*RULES),
     ),
 }
 
